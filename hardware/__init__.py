@@ -1,0 +1,1 @@
+"""Robots: the Robot protocol, the simulated robot and the BeagleBone backend (built in the robot issue)."""

@@ -1,0 +1,1 @@
+"""Motion capture: overhead video -> marker tracks -> forward speed (built in the mocap issue)."""

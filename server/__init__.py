@@ -1,0 +1,1 @@
+"""The service on the robot and the cpgbot command line."""

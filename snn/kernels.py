@@ -1,0 +1,208 @@
+"""The numerical core: numba kernels of the CPG network (SPEC section 1).
+
+Pure array-in/array-out functions. Every path (robot loop, offline
+simulation, batch analysis) calls ``advance``; ``run`` and ``run_batch`` loop
+over it inside compiled code. The method is the explicit midpoint rule with a
+fixed step ``dt`` (ms). A spike is detected when ``v`` reaches ``Vp`` at the
+end of a step; its time inside the step is found by linear interpolation, the
+reset is applied there and the rest of the step is integrated from the reset
+state. This keeps spike phases accurate to well under a step.
+
+Shapes: ``n`` cells, ``nnz`` synapses in the CSR form of ``G`` (``indptr``,
+``indices``, ``gdata`` in nS), ``params`` of shape (n, N_PARAMS) with columns
+in ``snn.cells.PARAM_NAMES`` order; ``work`` is scratch of shape (6, n).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+# Column numbers of the parameter array (snn.cells.PARAM_NAMES).
+_A, _B, _C, _D, _CAP, _K, _VR, _VT, _VP, _VN, _TAU = range(11)
+N_WORK = 6
+
+
+@njit(cache=True)
+def synaptic_drive(indptr, indices, gdata, params, x, gx, gxv):
+    """Summed synaptic conductance ``gx`` (nS) and ``gxv`` = sum g x Vn_pre (nS mV) per cell."""
+    n = indptr.shape[0] - 1
+    for i in range(n):
+        s = 0.0
+        sv = 0.0
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            g = gdata[p] * x[j]
+            s += g
+            sv += g * params[j, _VN]
+        gx[i] = s
+        gxv[i] = sv
+
+
+@njit(cache=True)
+def advance(v, u, x, y, params, indptr, indices, gdata, i_ext, dt, work, spiked, spike_frac):
+    """Advance the state (v mV, u pA, x, y) by one step of ``dt`` ms in place.
+
+    ``i_ext`` (pA, shape (n,)) is held constant over the step. On return
+    ``spiked[i]`` says whether cell i spiked during the step and
+    ``spike_frac[i]`` at which fraction of the step. Returns the spike count.
+    """
+    n = v.shape[0]
+    gx = work[0]
+    gxv = work[1]
+    vh = work[2]
+    uh = work[3]
+    xh = work[4]
+    yh = work[5]
+    half = 0.5 * dt
+    synaptic_drive(indptr, indices, gdata, params, x, gx, gxv)
+    for i in range(n):
+        a = params[i, _A]
+        b = params[i, _B]
+        cap = params[i, _CAP]
+        k = params[i, _K]
+        vr = params[i, _VR]
+        vt = params[i, _VT]
+        tau = params[i, _TAU]
+        vi = v[i]
+        ui = u[i]
+        current = gxv[i] - vi * gx[i] + i_ext[i]
+        vh[i] = vi + half * (k * (vi - vr) * (vi - vt) - ui + current) / cap
+        uh[i] = ui + half * a * (b * (vi - vr) - ui)
+        xh[i] = x[i] + half * y[i] / tau
+        yh[i] = y[i] - half * (2.0 * y[i] + x[i]) / tau
+    synaptic_drive(indptr, indices, gdata, params, xh, gx, gxv)
+    n_spikes = 0
+    for i in range(n):
+        a = params[i, _A]
+        b = params[i, _B]
+        cap = params[i, _CAP]
+        k = params[i, _K]
+        vr = params[i, _VR]
+        vt = params[i, _VT]
+        vp = params[i, _VP]
+        tau = params[i, _TAU]
+        vm = vh[i]
+        um = uh[i]
+        current = gxv[i] - vm * gx[i] + i_ext[i]
+        v0 = v[i]
+        u0 = u[i]
+        x0 = x[i]
+        y0 = y[i]
+        v1 = v0 + dt * (k * (vm - vr) * (vm - vt) - um + current) / cap
+        u1 = u0 + dt * a * (b * (vm - vr) - um)
+        x1 = x0 + dt * yh[i] / tau
+        y1 = y0 - dt * (2.0 * yh[i] + xh[i]) / tau
+        if v1 >= vp:
+            theta = (vp - v0) / (v1 - v0)
+            if theta < 0.0:
+                theta = 0.0
+            # State at the crossing, then the spike rule of SPEC section 1.
+            vs = params[i, _C]
+            us = u0 + theta * (u1 - u0) + params[i, _D]
+            xs = x0 + theta * (x1 - x0)
+            ys = y0 + theta * (y1 - y0) + 1.0
+            # The rest of the step from the reset state, with this cell's
+            # synaptic conductance frozen at its midpoint value.
+            rest = (1.0 - theta) * dt
+            hr = 0.5 * rest
+            cur = gxv[i] - vs * gx[i] + i_ext[i]
+            vq = vs + hr * (k * (vs - vr) * (vs - vt) - us + cur) / cap
+            uq = us + hr * a * (b * (vs - vr) - us)
+            xq = xs + hr * ys / tau
+            yq = ys - hr * (2.0 * ys + xs) / tau
+            cur = gxv[i] - vq * gx[i] + i_ext[i]
+            v1 = vs + rest * (k * (vq - vr) * (vq - vt) - uq + cur) / cap
+            u1 = us + rest * a * (b * (vq - vr) - uq)
+            x1 = xs + rest * yq / tau
+            y1 = ys - rest * (2.0 * yq + xq) / tau
+            spiked[i] = True
+            spike_frac[i] = theta
+            n_spikes += 1
+        else:
+            spiked[i] = False
+            spike_frac[i] = 0.0
+        v[i] = v1
+        u[i] = u1
+        x[i] = x1
+        y[i] = y1
+    return n_spikes
+
+
+@njit(cache=True)
+def _external_current(step, bias, pulse_cell, pulse_start, pulse_stop, pulse_amp, out):
+    for i in range(out.shape[0]):
+        out[i] = bias[i]
+    for p in range(pulse_cell.shape[0]):
+        if pulse_start[p] <= step < pulse_stop[p]:
+            out[pulse_cell[p]] += pulse_amp[p]
+
+
+@njit(cache=True)
+def run(v, u, x, y, params, indptr, indices, gdata, bias, pulse_cell, pulse_start, pulse_stop, pulse_amp,
+        dt, n_steps, record_every, v_rec, x_rec, spike_step, spike_cell, spike_frac):  # fmt: skip
+    """Integrate ``n_steps`` steps of ``dt`` ms in place and record.
+
+    External current (pA) per step: ``bias`` (n,) plus every pulse p with
+    ``pulse_start[p] <= step < pulse_stop[p]`` (steps) adding ``pulse_amp[p]``
+    to cell ``pulse_cell[p]``. Every ``record_every`` steps the end-of-step
+    ``v`` and ``x`` go to row ``step // record_every`` of ``v_rec`` and
+    ``x_rec`` (n_rec, n); a cell that spiked during the recorded step shows
+    its spike peak ``Vp`` there. Spikes go to the buffers ``spike_step``,
+    ``spike_cell``, ``spike_frac`` (capacity,). Returns the number of spikes;
+    a number above the capacity means the buffers overflowed.
+    """
+    n = v.shape[0]
+    work = np.empty((6, n))
+    i_ext = np.empty(n)
+    spiked = np.zeros(n, dtype=np.bool_)
+    frac = np.zeros(n)
+    capacity = spike_step.shape[0]
+    count = 0
+    n_rec = v_rec.shape[0]
+    for step in range(n_steps):
+        _external_current(step, bias, pulse_cell, pulse_start, pulse_stop, pulse_amp, i_ext)
+        if advance(v, u, x, y, params, indptr, indices, gdata, i_ext, dt, work, spiked, frac) > 0:
+            for i in range(n):
+                if spiked[i]:
+                    if count < capacity:
+                        spike_step[count] = step
+                        spike_cell[count] = i
+                        spike_frac[count] = frac[i]
+                    count += 1
+        if record_every > 0 and (step + 1) % record_every == 0:
+            r = step // record_every
+            if r < n_rec:
+                for i in range(n):
+                    v_rec[r, i] = params[i, _VP] if spiked[i] else v[i]
+                    x_rec[r, i] = x[i]
+    return count
+
+
+@njit(parallel=True, cache=True)
+def step_batch(V, U, X, Y, params, indptr, indices, gdata, i_ext, dt, work, spiked, spike_frac):
+    """One step for ``m`` independent copies of one topology, in parallel.
+
+    Shapes: V, U, X, Y, i_ext, spiked, spike_frac (m, n); params (m, n,
+    N_PARAMS); gdata (m, nnz) sharing ``indptr``/``indices``; work (m, 6, n).
+    Each copy is computed exactly as ``advance`` computes it alone.
+    """
+    for c in prange(V.shape[0]):
+        advance(V[c], U[c], X[c], Y[c], params[c], indptr, indices, gdata[c], i_ext[c], dt, work[c],
+                spiked[c], spike_frac[c])  # fmt: skip
+
+
+@njit(parallel=True, cache=True)
+def run_batch(V, U, X, Y, params, indptr, indices, gdata, bias, pulse_cell, pulse_start, pulse_stop, pulse_amp,
+              dt, n_steps, record_every, v_rec, x_rec, spike_step, spike_cell, spike_frac, spike_count):  # fmt: skip
+    """``run`` for ``m`` independent copies at once (one per prange iteration).
+
+    As ``run``, with a leading copy axis on V, U, X, Y, params (m, n, P),
+    gdata (m, nnz), bias (m, n), v_rec and x_rec (m, n_rec, n) and the spike
+    buffers (m, capacity); the pulse protocol is shared. ``spike_count`` (m,)
+    receives each copy's spike count.
+    """
+    for c in prange(V.shape[0]):
+        spike_count[c] = run(V[c], U[c], X[c], Y[c], params[c], indptr, indices, gdata[c], bias[c], pulse_cell,
+                             pulse_start, pulse_stop, pulse_amp, dt, n_steps, record_every, v_rec[c], x_rec[c],
+                             spike_step[c], spike_cell[c], spike_frac[c])  # fmt: skip
