@@ -29,12 +29,21 @@ class Burst:
     e2_spikes: int
 
 
+def module_cells(network: Network) -> dict[str, tuple[int, int]]:
+    """Module name -> (index of E1, index of E2).
+
+    A lone latch (cells ``E1``, ``E2``) is one module named after the network.
+    """
+    if not network.modules and {"E1", "E2"} <= set(network.labels):
+        return {network.name: (network.index("E1"), network.index("E2"))}
+    return {m: (network.index(f"{m}.E1"), network.index(f"{m}.E2")) for m in network.modules}
+
+
 def module_bursts(network: Network, spike_t_ms: np.ndarray, spike_cell: np.ndarray, gap_ms: float = GAP_MS,
                   min_spikes: int = MIN_SPIKES) -> list[Burst]:  # fmt: skip
     """Every activation of every module, in order of onset."""
     bursts: list[Burst] = []
-    for module in network.modules:
-        e1, e2 = network.index(f"{module}.E1"), network.index(f"{module}.E2")
+    for module, (e1, e2) in module_cells(network).items():
         mask = (spike_cell == e1) | (spike_cell == e2)
         times = spike_t_ms[mask]
         is_e2 = spike_cell[mask] == e2

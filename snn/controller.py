@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from snn.cells import P, ModelError
+from snn.cells import ModelError, P
 from snn.circuits import EXTENDS, FLEXES, REVERSE_PREFIX, RING_MODULES
 from snn.network import Network
 

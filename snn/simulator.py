@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from snn import kernels
-from snn.cells import P, ModelError
+from snn.cells import ModelError, P
 from snn.network import Network
 
 #: Largest step (ms) accepted: beyond it the spike upstroke is not resolved.
@@ -159,7 +159,9 @@ def pulse_arrays(network: Network, pulses: Sequence[Pulse], dt_ms: float):
             if not math.isfinite(getattr(p, name)):
                 raise ModelError(f"pulse into {p.label}: {name} is {getattr(p, name)}; it must be finite")
         if p.start_ms < 0 or p.duration_ms <= 0:
-            raise ModelError(f"pulse into {p.label}: start {p.start_ms} ms must be >= 0, duration {p.duration_ms} ms > 0")
+            raise ModelError(
+                f"pulse into {p.label}: start {p.start_ms} ms must be >= 0 and duration {p.duration_ms} ms > 0"
+            )
     bounds = np.array([p.steps(dt_ms) for p in pulses], dtype=np.int64).reshape(-1, 2)
     amps = np.array([p.amplitude_pA for p in pulses], dtype=np.float64)
     return cells, bounds[:, 0].copy(), bounds[:, 1].copy(), amps
@@ -214,4 +216,80 @@ def simulate(network: Network, duration_ms: float, dt_ms: float = 0.5, pulses: S
         spike_t_ms=t_spike,
         spike_cell=spike_cell[:count].copy(),
         state=state,
+    )
+
+
+@dataclass(frozen=True)
+class BatchResult:
+    """What ``simulate_batch`` recorded for ``m`` copies.
+
+    ``v``, ``x`` (m, n_rec, n_cells); ``spike_count`` (m,); per copy c the
+    first ``spike_count[c]`` entries of ``spike_t_ms[c]`` and
+    ``spike_cell[c]`` are its spikes in time order; ``state`` (m, 4, n_cells).
+    """
+
+    t_ms: np.ndarray
+    v: np.ndarray
+    x: np.ndarray
+    spike_t_ms: np.ndarray
+    spike_cell: np.ndarray
+    spike_count: np.ndarray
+    state: np.ndarray
+
+
+def simulate_batch(network: Network, duration_ms: float, dt_ms: float = 0.5, pulses: Sequence[Pulse] = (),
+                   params: np.ndarray | None = None, gdata: np.ndarray | None = None,
+                   bias_pA: np.ndarray | None = None, state: np.ndarray | None = None, copies: int | None = None,
+                   record_every: int = 0) -> BatchResult:  # fmt: skip
+    """Simulate many independent copies of ``network``'s topology in one kernel call.
+
+    ``params`` (m, n_cells, N_PARAMS) and ``gdata`` (m, nnz) give each copy
+    its own cell parameters and conductances (nS, in the order of
+    ``network.csr``); missing ones are the network's own. ``bias_pA``
+    (m, n_cells), ``state`` (m, 4, n_cells). ``record_every = 0`` records no
+    trace. The pulse protocol is the same for all copies.
+    """
+    dt_ms = check_dt(dt_ms)
+    duration_ms = check_duration(duration_ms)
+    n = network.n_cells
+    indptr, indices, base_g = network.csr
+    sizes = [len(a) for a in (params, gdata, bias_pA, state) if a is not None]
+    m = copies if copies is not None else (sizes[0] if sizes else 1)
+    if any(size != m for size in sizes):
+        raise ModelError(f"batch arrays disagree on the number of copies: {sizes} (copies = {m})")
+    params = np.broadcast_to(network.params, (m, n, network.params.shape[1])) if params is None else params
+    gdata = np.broadcast_to(base_g, (m, base_g.size)) if gdata is None else gdata
+    params = np.ascontiguousarray(params, dtype=np.float64)
+    gdata = np.ascontiguousarray(gdata, dtype=np.float64)
+    if params.shape != (m, n, network.params.shape[1]) or not np.all(np.isfinite(params[..., :8])):
+        raise ModelError(f"params must be finite with shape ({m}, {n}, {network.params.shape[1]}); got {params.shape}")
+    if gdata.shape != (m, base_g.size) or not np.all(np.isfinite(gdata)) or np.any(gdata < 0):
+        raise ModelError(f"gdata must be finite and >= 0 with shape ({m}, {base_g.size}); got {gdata.shape}")
+    bias = np.zeros((m, n)) if bias_pA is None else np.ascontiguousarray(bias_pA, dtype=np.float64)
+    init = np.broadcast_to(resting_state(network), (m, 4, n)).copy() if state is None else np.array(state, float)
+    if state is None:
+        init[:, 0, :] = params[:, :, P["Vr"]]
+    n_steps = int(round(duration_ms / dt_ms))
+    cells, start, stop, amps = pulse_arrays(network, pulses, dt_ms)
+    n_rec = n_steps // record_every if record_every > 0 else 0
+    v_rec = np.empty((m, n_rec, n))
+    x_rec = np.empty((m, n_rec, n))
+    capacity = _spike_capacity(n, n_steps, dt_ms)
+    spike_step = np.empty((m, capacity), dtype=np.int64)
+    spike_cell = np.empty((m, capacity), dtype=np.int64)
+    spike_frac = np.empty((m, capacity))
+    spike_count = np.empty(m, dtype=np.int64)
+    V, U, X, Y = (np.ascontiguousarray(init[:, r, :]) for r in range(4))
+    kernels.run_batch(V, U, X, Y, params, indptr, indices, gdata, bias, cells, start, stop, amps, dt_ms, n_steps,
+                      record_every, v_rec, x_rec, spike_step, spike_cell, spike_frac, spike_count)  # fmt: skip
+    if np.any(spike_count > capacity):
+        raise ModelError(f"{network.name}: a copy's spikes overflowed the buffer of {capacity}; it runs away")
+    return BatchResult(
+        t_ms=(np.arange(n_rec) + 1) * record_every * dt_ms,
+        v=v_rec,
+        x=x_rec,
+        spike_t_ms=(spike_step + spike_frac) * dt_ms,
+        spike_cell=spike_cell,
+        spike_count=spike_count,
+        state=np.stack([V, U, X, Y], axis=1),
     )

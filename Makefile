@@ -1,0 +1,38 @@
+# The two commands of the README: `make serve` and `make test`. Each creates
+# .venv when missing and installs the project into it first.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+
+.PHONY: serve test lint bench clean
+
+$(BIN)/python:
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+
+$(VENV)/.installed: pyproject.toml | $(BIN)/python
+	$(BIN)/python -m pip install --quiet -e .
+	touch $@
+
+$(VENV)/.installed-test: pyproject.toml | $(BIN)/python
+	$(BIN)/python -m pip install --quiet -e ".[test]"
+	touch $@ $(VENV)/.installed
+
+serve: $(VENV)/.installed
+	@echo "cpgbot serve, the server on the robot, is not built yet (it lands with the service issue)."
+	@echo "What runs today: $(BIN)/cpgbot simulate --circuit reversible --duration 10 --stimulus-at 5 --out out/rev --plot out/rev.png"
+	@exit 1
+
+test: $(VENV)/.installed-test
+	$(BIN)/ruff check .
+	$(BIN)/python -m pytest
+
+lint: $(VENV)/.installed-test
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+
+bench: $(VENV)/.installed
+	$(BIN)/python benchmarks/kernel.py
+
+clean:
+	rm -rf $(VENV) .pytest_cache .ruff_cache

@@ -1,0 +1,78 @@
+"""Figures of SPEC section 9 drawn with matplotlib (files only, no display)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from snn.activity import module_bursts  # noqa: E402
+from snn.simulator import SimulationResult  # noqa: E402
+
+CELL_COLORS = {"E1": "tab:blue", "E2": "tab:orange", "I": "tab:red"}
+
+
+def latch_activity(result: SimulationResult, path: Path, reset_at_ms: float | None = None) -> None:
+    """SPEC figure 'module activity': membrane voltage and synaptic current of E1, E2 and I."""
+    net = result.network
+    i_syn = result.synaptic_current()
+    fig, axes = plt.subplots(2, 1, sharex=True, figsize=(9, 5.5), constrained_layout=True)
+    for label in ("E1", "E2", "I"):
+        k = net.index(label)
+        axes[0].plot(result.t_ms, result.v[:, k], lw=0.8, color=CELL_COLORS[label], label=label)
+        axes[1].plot(result.t_ms, i_syn[:, k], lw=0.8, color=CELL_COLORS[label], label=label)
+    axes[0].set_ylabel("membrane voltage v (mV)")
+    axes[1].set_ylabel("synaptic current (pA)")
+    axes[1].set_xlabel("time (ms)")
+    for ax in axes:
+        if reset_at_ms is not None:
+            ax.axvline(reset_at_ms, color="0.5", ls="--", lw=0.8)
+        ax.legend(loc="upper right", ncols=3, frameon=False)
+    axes[0].set_title("Latch module: set by one E1 spike, reset by one I spike (dashed)")
+    _save(fig, path)
+
+
+def ring_activity(result: SimulationResult, path: Path, stimuli_ms: tuple[float, ...] = ()) -> None:
+    """Module activity of a ring: E2 voltage of each module, one row per module, and the activation bars."""
+    net = result.network
+    modules = net.modules
+    ratios = [1.0] * len(modules) + [max(1.5, 0.35 * len(modules))]
+    fig, axes = plt.subplots(len(modules) + 1, 1, sharex=True, figsize=(10, 1.0 + 0.8 * len(modules)),
+                             constrained_layout=True, gridspec_kw={"height_ratios": ratios})  # fmt: skip
+    t_s = result.t_ms / 1000.0
+    colors = plt.get_cmap("tab10")
+    for row, module in enumerate(modules):
+        k = net.index(f"{module}.E2")
+        ax = axes[row]
+        ax.plot(t_s, result.v[:, k], lw=0.5, color=colors(row % 10))
+        ax.set_ylabel(module, rotation=0, ha="right", va="center")
+        ax.set_yticks([])
+    bars = axes[-1]
+    for burst in module_bursts(net, result.spike_t_ms, result.spike_cell):
+        row = modules.index(burst.module)
+        bars.barh(row, (burst.end_ms - burst.start_ms) / 1000.0, left=burst.start_ms / 1000.0, height=0.7,
+                  color=colors(row % 10))  # fmt: skip
+    bars.set_yticks(range(len(modules)), modules)
+    bars.invert_yaxis()
+    bars.set_ylabel("active")
+    bars.set_xlabel("time (s)")
+    for ax in axes:
+        for t in stimuli_ms:
+            ax.axvline(t / 1000.0, color="k", ls="--", lw=0.8)
+    axes[0].set_title(f"{net.name}: E2 membrane voltage per module (rows) and module activations"
+                      + (" — dashed: aversive stimulus" if stimuli_ms else ""))  # fmt: skip
+    _save(fig, path)
+
+
+def _save(fig, path: Path) -> None:
+    path = Path(path)
+    tmp = path.with_name(f".{path.stem}.partial{path.suffix}")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    tmp.replace(path)
+
+
+__all__ = ["latch_activity", "ring_activity"]

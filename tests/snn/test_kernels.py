@@ -1,0 +1,94 @@
+"""The numba kernels against the independent adaptive reference, and batch against single."""
+
+import numpy as np
+import pytest
+
+from snn import cpg_ring, kick, latch, reversible_cpg, simulate
+from snn.activity import module_bursts, module_sequence, period_ms
+from snn.cells import P
+from snn.reference import reference_simulate
+from snn.simulator import Simulator, simulate_batch
+
+PULSES = [kick("A.E1", 10.0)]
+
+
+@pytest.fixture(scope="module")
+def ring():
+    return cpg_ring()
+
+
+def test_fine_step_matches_reference_spike_for_spike(ring):
+    ref = reference_simulate(ring, 500.0, PULSES)
+    r = simulate(ring, 500.0, 0.01, PULSES)
+    assert len(ref.spike_t_ms) > 30
+    for label in ring.labels:
+        mine, theirs = r.spikes_of(label), ref.spikes_of(label)
+        assert len(mine) == len(theirs), label
+        if len(theirs):
+            assert np.max(np.abs(mine - theirs)) < 0.2, label
+
+
+def test_robot_step_keeps_sequence_and_period(ring):
+    ref = reference_simulate(ring, 3000.0, PULSES)
+    r = simulate(ring, 3000.0, 0.5, PULSES)
+    ref_bursts = module_bursts(ring, ref.spike_t_ms, ref.spike_cell)
+    bursts = module_bursts(ring, r.spike_t_ms, r.spike_cell)
+    assert module_sequence(bursts) == module_sequence(ref_bursts)
+    assert period_ms(bursts) == pytest.approx(period_ms(ref_bursts), rel=0.05)
+
+
+def test_stepper_and_run_kernel_agree(ring):
+    r = simulate(ring, 200.0, 0.5, PULSES)
+    sim = Simulator(ring, dt_ms=0.5)
+    i_ext = np.zeros(ring.n_cells)
+    a_e1 = ring.index("A.E1")
+    for step in range(400):
+        i_ext[a_e1] = 4000.0 if 20 <= step < 22 else 0.0
+        sim.step(i_ext)
+    np.testing.assert_array_equal(sim.state, r.state)
+
+
+def test_batch_is_bit_identical_to_single_network_runs():
+    base = reversible_cpg()
+    rng = np.random.default_rng(3)
+    variants = []
+    for _ in range(4):
+        cells = [c.with_params(C=c.C * (1 + 0.05 * rng.standard_normal()), tau=c.tau * (1 + 0.05 * rng.random()))
+                 for c in base.cells]  # fmt: skip
+        variants.append(base.with_cells(cells).with_G(base.G * (1 + 0.1 * rng.random())))
+    pulses = [kick("A.E1", 10.0), kick("aversive", 400.0)]
+    batch = simulate_batch(base, 800.0, 0.5, pulses, params=np.stack([n.params for n in variants]),
+                           gdata=np.stack([n.csr[2] for n in variants]), record_every=1)  # fmt: skip
+    for c, net in enumerate(variants):
+        single = simulate(net, 800.0, 0.5, pulses)
+        np.testing.assert_array_equal(batch.v[c], single.v)
+        np.testing.assert_array_equal(batch.state[c], single.state)
+        assert batch.spike_count[c] == len(single.spike_t_ms)
+        np.testing.assert_array_equal(batch.spike_t_ms[c, : batch.spike_count[c]], single.spike_t_ms)
+
+
+def test_batch_copies_with_weak_excitation_do_not_latch():
+    net = latch()
+    gdata = np.stack([net.csr[2]] * 2)
+    indptr, indices, _ = net.csr
+    e1, e2 = net.index("E1"), net.index("E2")
+    for p in range(indptr[e2], indptr[e2 + 1]):
+        if indices[p] == e1:
+            gdata[1, p] = 2.0  # E1 -> E2 far below G_exc = 20 nS
+    batch = simulate_batch(net, 300.0, 0.1, [kick("E1", 10.0)], gdata=gdata)
+    e2_spikes = [(batch.spike_cell[c, : batch.spike_count[c]] == e2).sum() for c in range(2)]
+    assert e2_spikes[0] >= 5 and e2_spikes[1] == 0
+
+
+def test_muscle_cells_never_spike_and_follow_their_module():
+    net = reversible_cpg()
+    r = simulate(net, 400.0, 0.5, PULSES)
+    counts = r.spike_counts()
+    assert all(counts[f"{kind}{a}"] == 0 for kind in ("ext", "flex") for a in range(1, 5))
+    only_a = r.t_ms < 100.0  # module A alone is active
+    rest = net.params[:, P["Vr"]]
+    depolarization = r.v[only_a] - rest
+    assert depolarization[:, net.index("ext1")].max() > 4.0  # A drives extensor 1 and flexor 3 ...
+    assert depolarization[:, net.index("flex3")].max() > 4.0
+    assert np.abs(depolarization[:, net.index("ext3")]).max() < 0.5  # ... and nothing else
+    assert np.abs(depolarization[:, net.index("ext2")]).max() < 0.5
