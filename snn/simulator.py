@@ -179,12 +179,12 @@ def simulate(network: Network, duration_ms: float, dt_ms: float = 0.5, pulses: S
 
     ``pulses`` are rectangular current pulses, ``bias_pA`` (n_cells,) a
     constant current, ``state`` (4, n_cells) the initial v, u, x, y (rest by
-    default). Every ``record_every``-th step is recorded.
+    default). Every ``record_every``-th step is recorded; 0 records spikes only.
     """
     dt_ms = check_dt(dt_ms)
     duration_ms = check_duration(duration_ms)
-    if record_every < 1:
-        raise ModelError(f"record_every = {record_every}; it must be >= 1")
+    if record_every < 0:
+        raise ModelError(f"record_every = {record_every}; it must be >= 1, or 0 to record spikes only")
     state = _check_state(network, state)
     n = network.n_cells
     bias = np.zeros(n) if bias_pA is None else np.asarray(bias_pA, dtype=np.float64)
@@ -192,7 +192,7 @@ def simulate(network: Network, duration_ms: float, dt_ms: float = 0.5, pulses: S
         raise ModelError(f"bias current must be finite with shape ({n},); got shape {bias.shape}")
     n_steps = int(round(duration_ms / dt_ms))
     cells, start, stop, amps = pulse_arrays(network, pulses, dt_ms)
-    n_rec = n_steps // record_every
+    n_rec = n_steps // record_every if record_every else 0
     v_rec = np.empty((n_rec, n))
     x_rec = np.empty((n_rec, n))
     capacity = _spike_capacity(n, n_steps, dt_ms)

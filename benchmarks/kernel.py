@@ -1,0 +1,103 @@
+"""Kernel speed: microseconds per step of cpgbot's midpoint kernel and of Brian2 2.9.
+
+Both simulate the same network (the 12-cell ring, then the full reversible
+CPG) for 10 s of model time at dt = 0.5 ms after one kick of A.E1, in one
+run on this machine. Brian2 runs in runtime mode with the cython target in
+its own virtual environment. Prints a table and, last, one JSON line.
+
+    .venv/bin/python benchmarks/kernel.py [--duration-s 10]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from brian2_env import brian2_python
+from snn import cpg_ring, kick, reversible_cpg, simulate
+from snn.cells import PARAM_NAMES
+from snn.controller import ControllerLaw
+from snn.simulator import Simulator
+
+DT_MS = 0.5
+KICK = ("A.E1", 10.0)
+
+
+def cpgbot_us_per_step(network, duration_ms: float, repeats: int = 5) -> tuple[float, dict]:
+    pulses = [kick(*KICK)]
+    simulate(network, 50.0, DT_MS, pulses)  # compile (or load the cache) outside the timing
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        result = simulate(network, duration_ms, DT_MS, pulses, record_every=0)  # spikes only, as Brian2
+        best = min(best, time.perf_counter() - t0)
+    return best / round(duration_ms / DT_MS) * 1e6, result.spike_counts()
+
+
+def robot_loop_us_per_step(network, steps: int = 20000) -> float:
+    """One Python-level step as the robot loop does it: feedback (if muscles exist), kernel step, efforts."""
+    sim = Simulator(network, DT_MS)
+    law = ControllerLaw(network) if "ext1" in network.labels else None
+    z = np.full(4, 0.5)
+    i_ext = np.zeros(network.n_cells)
+    sim.step(i_ext)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        if law is None:
+            sim.step(i_ext)
+        else:
+            sim.step(law.feedback_currents(z))
+            law.muscle_efforts(sim.v)
+    return (time.perf_counter() - t0) / steps * 1e6
+
+
+def brian2_us_per_step(network, duration_ms: float) -> tuple[float, dict]:
+    pre, post, g = [], [], []
+    for i, j in zip(*np.nonzero(network.G), strict=True):
+        pre.append(int(j))
+        post.append(int(i))
+        g.append(float(network.G[i, j]))
+    spec = {
+        "params": {name: network.params[:, k].tolist() for k, name in enumerate(PARAM_NAMES)},
+        "pre": pre, "post": post, "g_nS": g, "dt_ms": DT_MS, "duration_ms": duration_ms,
+        "kick": [network.index(KICK[0]), KICK[1], 1.0, 4000.0],
+    }  # fmt: skip
+    with tempfile.NamedTemporaryFile("w", suffix=".json", delete=False) as f:
+        json.dump(spec, f)
+    peer = Path(__file__).with_name("brian2_peer.py")
+    done = subprocess.run([brian2_python(), peer, f.name], capture_output=True, text=True, check=False)
+    Path(f.name).unlink()
+    if done.returncode:
+        raise SystemExit(f"Brian2 failed:\n{done.stderr[-3000:]}")
+    out = json.loads(done.stdout.strip().splitlines()[-1])
+    return out["us_per_step"], dict(zip(network.labels, out["spike_counts"], strict=True))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--duration-s", type=float, default=10.0)
+    args = parser.parse_args()
+    duration_ms = args.duration_s * 1000.0
+    report = {}
+    for name, network in (("ring", cpg_ring()), ("reversible", reversible_cpg())):
+        mine, my_counts = cpgbot_us_per_step(network, duration_ms)
+        theirs, their_counts = brian2_us_per_step(network, duration_ms)
+        loop = robot_loop_us_per_step(network)
+        total_mine = sum(my_counts.values())
+        print(f"{name:>10}: {network.n_cells} cells, {np.count_nonzero(network.G)} synapses | "
+              f"cpgbot {mine:.3f} us/step | Brian2 {theirs:.1f} us/step | ratio {theirs / mine:.0f}x | "
+              f"Python-level step{' with controller' if name == 'reversible' else ''} {loop:.2f} us | spikes cpgbot {total_mine}, "
+              f"Brian2 {sum(their_counts.values())} (Brian2 counts the kick window with its own rounding)")  # fmt: skip
+        report[name] = {"cpgbot_us_per_step": round(mine, 4), "brian2_us_per_step": round(theirs, 3),
+                        "ratio": round(theirs / mine, 1), "robot_loop_us_per_step": round(loop, 3)}  # fmt: skip
+    print(json.dumps(report))
+
+
+if __name__ == "__main__":
+    main()
