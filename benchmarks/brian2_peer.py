@@ -13,8 +13,22 @@ import sys
 import time
 
 import numpy as np
-from brian2 import (NeuronGroup, Synapses, amp, defaultclock, mV, ms, nS, pA, pF, prefs, run, second,  # noqa: F401
-                    set_device, start_scope)  # fmt: skip
+from brian2 import (  # noqa: F401
+    NeuronGroup,
+    Synapses,
+    amp,
+    defaultclock,
+    ms,
+    mV,
+    nS,
+    pA,
+    pF,
+    prefs,
+    run,
+    second,
+    set_device,  # fmt: skip
+    start_scope,
+)
 
 EQS = """
 dv/dt = (k * (v - Vr) * (v - Vt) - u + I_syn + I_ext) / C : volt
@@ -41,7 +55,8 @@ def build(spec):
     start_scope()
     p = {name: np.array(values) for name, values in spec["params"].items()}
     n = len(p["a"])
-    group = NeuronGroup(n, EQS, threshold="v >= Vp", reset="v = c; u += d; y += 1", method="rk2")  # Brian2 calls the explicit midpoint rule rk2
+    # Brian2 calls the explicit midpoint rule "rk2".
+    group = NeuronGroup(n, EQS, threshold="v >= Vp", reset="v = c; u += d; y += 1", method="rk2")
     group.a = p["a"] / ms
     group.b = p["b"] * nS
     group.c = p["c"] * mV
@@ -54,7 +69,8 @@ def build(spec):
     group.Vn = p["Vn"] * mV
     group.tau = p["tau"] * ms
     group.v = p["Vr"] * mV
-    synapses = Synapses(group, group, "g : siemens (constant)\nI_syn_post = g * x_pre * (Vn_pre - v_post) : amp (summed)")
+    model = "g : siemens (constant)\nI_syn_post = g * x_pre * (Vn_pre - v_post) : amp (summed)"
+    synapses = Synapses(group, group, model)
     synapses.connect(i=np.array(spec["pre"]), j=np.array(spec["post"]))
     synapses.g = np.array(spec["g_nS"]) * nS
     return group, synapses

@@ -18,8 +18,8 @@ import time
 from pathlib import Path
 
 import numpy as np
-
 from brian2_env import brian2_python
+
 from snn import cpg_ring, kick, reversible_cpg, simulate
 from snn.cells import PARAM_NAMES
 from snn.controller import ControllerLaw
@@ -40,10 +40,14 @@ def cpgbot_us_per_step(network, duration_ms: float, repeats: int = 5) -> tuple[f
     return best / round(duration_ms / DT_MS) * 1e6, result.spike_counts()
 
 
+def law_applies(network) -> bool:
+    return "ext1" in network.labels
+
+
 def robot_loop_us_per_step(network, steps: int = 20000) -> float:
     """One Python-level step as the robot loop does it: feedback (if muscles exist), kernel step, efforts."""
     sim = Simulator(network, DT_MS)
-    law = ControllerLaw(network) if "ext1" in network.labels else None
+    law = ControllerLaw(network) if law_applies(network) else None
     z = np.full(4, 0.5)
     i_ext = np.zeros(network.n_cells)
     sim.step(i_ext)
@@ -90,10 +94,11 @@ def main() -> None:
         theirs, their_counts = brian2_us_per_step(network, duration_ms)
         loop = robot_loop_us_per_step(network)
         total_mine = sum(my_counts.values())
+        loop_kind = "Python-level step" + (" with controller" if law_applies(network) else "")
         print(f"{name:>10}: {network.n_cells} cells, {np.count_nonzero(network.G)} synapses | "
               f"cpgbot {mine:.3f} us/step | Brian2 {theirs:.1f} us/step | ratio {theirs / mine:.0f}x | "
-              f"Python-level step{' with controller' if name == 'reversible' else ''} {loop:.2f} us | spikes cpgbot {total_mine}, "
-              f"Brian2 {sum(their_counts.values())} (Brian2 counts the kick window with its own rounding)")  # fmt: skip
+              f"{loop_kind} {loop:.2f} us | spikes: cpgbot {total_mine}, "
+              f"Brian2 {sum(their_counts.values())}")  # fmt: skip
         report[name] = {"cpgbot_us_per_step": round(mine, 4), "brian2_us_per_step": round(theirs, 3),
                         "ratio": round(theirs / mine, 1), "robot_loop_us_per_step": round(loop, 3)}  # fmt: skip
     print(json.dumps(report))
