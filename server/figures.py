@@ -67,6 +67,50 @@ def ring_activity(result: SimulationResult, path: Path, stimuli_ms: tuple[float,
     _save(fig, path)
 
 
+def _activity_and_extension(axes, out, title: str, window_s: float) -> None:
+    """Module activations (bars) above actuator extensions z1..z4, over the first ``window_s`` seconds."""
+    bars, ext = axes
+    modules = out.network.modules
+    colors = plt.get_cmap("tab10")
+    for burst in module_bursts(out.network, out.spike_t_ms, out.spike_cell):
+        if burst.start_ms / 1000.0 > window_s:
+            continue
+        row = modules.index(burst.module)
+        bars.barh(row, (burst.end_ms - burst.start_ms) / 1000.0, left=burst.start_ms / 1000.0, height=0.7,
+                  color=colors(row % 10))  # fmt: skip
+    bars.set_yticks(range(len(modules)), modules)
+    bars.invert_yaxis()
+    bars.set_title(title)
+    shown = out.t_ms / 1000.0 <= window_s
+    t_s = out.t_ms[shown] / 1000.0
+    for a in range(4):
+        ext.plot(t_s, out.robot_columns[f"z{a + 1}"][shown], lw=1.0, label=f"z{a + 1}")
+    ext.set_ylim(-0.05, 1.05)
+    ext.set_ylabel("extension z")
+    ext.set_xlabel("time (s)")
+    ext.legend(loc="center left", bbox_to_anchor=(1.0, 0.5), frameon=False, fontsize=8)
+    for ax in axes:
+        for t, _ in out.stimuli:
+            if t / 1000.0 <= window_s:
+                ax.axvline(t / 1000.0, color="k", ls="--", lw=0.8)
+
+
+def open_vs_closed(open_run, closed_run, path: Path, open_window_s: float = 2.0) -> None:
+    """SPEC figure 'open vs closed loop': module activity and actuator extension for each run given."""
+    runs = [(r, name) for r, name in ((open_run, "open loop"), (closed_run, "closed loop")) if r is not None]
+    fig, axes = plt.subplots(2, len(runs), figsize=(6.5 * len(runs), 6), squeeze=False, constrained_layout=True,
+                             gridspec_kw={"height_ratios": [1.2, 1]})  # fmt: skip
+    for col, (run, name) in enumerate(runs):
+        window = open_window_s if name == "open loop" else run.t_ms[-1] / 1000.0
+        speed = ""
+        if "x_cm" in run.robot_columns and len(run.t_ms) > 1:
+            distance = run.robot_columns["x_cm"][-1] - run.robot_columns["x_cm"][0]
+            speed = f", body moved {distance:+.2f} cm in {run.t_ms[-1] / 1000:.0f} s"
+        _activity_and_extension(axes[:, col], run, f"{name} (first {window:g} s{speed})", window)
+    axes[0, 0].set_ylabel("active module")
+    _save(fig, path)
+
+
 def _save(fig, path: Path) -> None:
     path = Path(path)
     tmp = path.with_name(f".{path.stem}.partial{path.suffix}")
@@ -75,4 +119,4 @@ def _save(fig, path: Path) -> None:
     tmp.replace(path)
 
 
-__all__ = ["latch_activity", "ring_activity"]
+__all__ = ["latch_activity", "open_vs_closed", "ring_activity"]

@@ -118,9 +118,32 @@ def cpg_ring(n_modules: int = 4, *, G_exc: float = G_EXC, G_inh: float = G_INH, 
 G_MUS = 10.0
 #: Sensory neuron -> reset interneurons of the ring it leaves (nS): fires
 #: every I of that ring, active or not.
-G_AV_RESET = 30.0
-#: Sensory neuron -> E1 of the entry module of the ring it starts (nS).
-G_AV_SET = 60.0
+G_AV_RESET = 20.0
+#: Sensory neuron -> E1 of the entry module of the ring it starts (nS): one
+#: E1 spike about 14 ms after the sensory spike. From about 40 nS up, E1
+#: fires a doublet that synchronizes with E2 and the module resets itself.
+G_AV_SET = 25.0
+
+
+def _add_muscles(builder: NetworkBuilder, ring_prefixes: Sequence[str], G_mus: float) -> None:
+    for actuator in range(1, 5):
+        builder.add(f"ext{actuator}", MUSCLE)
+    for actuator in range(1, 5):
+        builder.add(f"flex{actuator}", MUSCLE)
+    for module in RING_MODULES:
+        for prefix in ring_prefixes:
+            builder.connect(f"{prefix}{module}.E2", f"ext{EXTENDS[module]}", G_mus)
+            builder.connect(f"{prefix}{module}.E2", f"flex{FLEXES[module]}", G_mus)
+
+
+def cpg_robot(*, G_exc: float = G_EXC, G_inh: float = G_INH, G_rst: float = G_RST, G_ffw: float = G_FFW,
+              G_fb: float = G_FB, G_mus: float = G_MUS) -> Network:  # fmt: skip
+    """The forward ring A -> B -> C -> D with the eight muscle cells: a robot that never reverses."""
+    builder = NetworkBuilder("cpg_robot")
+    _add_state_machine(builder, RING_MODULES, _ring_transitions(RING_MODULES), G_exc=G_exc, G_inh=G_inh,
+                       G_rst=G_rst, G_ffw=G_ffw, G_fb=G_fb)  # fmt: skip
+    _add_muscles(builder, ("",), G_mus)
+    return builder.build()
 
 
 def reversible_cpg(*, G_exc: float = G_EXC, G_inh: float = G_INH, G_rst: float = G_RST, G_ffw: float = G_FFW,
@@ -142,14 +165,7 @@ def reversible_cpg(*, G_exc: float = G_EXC, G_inh: float = G_INH, G_rst: float =
     reverse = tuple(REVERSE_PREFIX + m for m in RING_MODULES)
     _add_state_machine(builder, forward, _ring_transitions(forward), **couplings)
     _add_state_machine(builder, reverse, _ring_transitions(reverse[::-1]), **couplings)
-    for actuator in range(1, 5):
-        builder.add(f"ext{actuator}", MUSCLE)
-    for actuator in range(1, 5):
-        builder.add(f"flex{actuator}", MUSCLE)
-    for module in RING_MODULES:
-        for source in (module, REVERSE_PREFIX + module):
-            builder.connect(f"{source}.E2", f"ext{EXTENDS[module]}", G_mus)
-            builder.connect(f"{source}.E2", f"flex{FLEXES[module]}", G_mus)
+    _add_muscles(builder, ("", REVERSE_PREFIX), G_mus)
     for sensor, leaving, entry in (("aversive", forward, reverse[-1]), ("aversive_r", reverse, forward[0])):
         builder.add(sensor, RS)
         for module in leaving:
@@ -159,3 +175,5 @@ def reversible_cpg(*, G_exc: float = G_EXC, G_inh: float = G_INH, G_rst: float =
 
 
 CIRCUITS = {"latch": latch, "cpg": cpg_ring, "reversible": reversible_cpg}
+#: The network that drives the robot for each circuit that can (closed or open loop).
+ROBOT_CIRCUITS = {"cpg": cpg_robot, "reversible": reversible_cpg}

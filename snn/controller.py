@@ -8,6 +8,7 @@ out (in [-1, 1]). Only the labels of the network are used: modules ``A``..``D``
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from snn.cells import ModelError, P
 from snn.circuits import EXTENDS, FLEXES, REVERSE_PREFIX, RING_MODULES
@@ -18,6 +19,22 @@ K_P_PA = 25.0
 #: Muscle depolarization difference (mV) that commands full effort.
 EFFORT_FULL_SCALE_MV = 4.0
 N_ACTUATORS = 4
+
+
+@njit(cache=True)
+def feedback_kernel(z, k_p, targets, ext, flex, out):
+    """out[targets[m]] = -k_p (|1 - z[ext[m]]| + |z[flex[m]]|) (pA); other cells 0."""
+    out[:] = 0.0
+    for m in range(targets.shape[0]):
+        out[targets[m]] = -k_p * (abs(1.0 - z[ext[m]]) + abs(z[flex[m]]))
+
+
+@njit(cache=True)
+def efforts_kernel(v, extensors, flexors, vr_ext, vr_flex, full_scale_mV, out):
+    """out[a] = clip(((v_ext - Vr) - (v_flex - Vr)) / full_scale, -1, 1) for each actuator a."""
+    for a in range(out.shape[0]):
+        drive = ((v[extensors[a]] - vr_ext[a]) - (v[flexors[a]] - vr_flex[a])) / full_scale_mV
+        out[a] = min(1.0, max(-1.0, drive))
 
 
 class ControllerLaw:
@@ -64,8 +81,7 @@ class ControllerLaw:
         if z.shape != (N_ACTUATORS,):
             raise ModelError(f"z has shape {z.shape}; give the extension of the {N_ACTUATORS} actuators")
         out = self._currents if out is None else out
-        out[:] = 0.0
-        out[self._targets] = -self.k_p_pA * (np.abs(1.0 - z[self._ext]) + np.abs(z[self._flex]))
+        feedback_kernel(z, self.k_p_pA, self._targets, self._ext, self._flex, out)
         return out
 
     def muscle_efforts(self, v: np.ndarray) -> np.ndarray:
@@ -74,5 +90,10 @@ class ControllerLaw:
         Effort i grows with the depolarization of extensor i minus that of
         flexor i; the sign is the motor direction (positive extends).
         """
-        drive = (v[self._extensors] - self._vr_ext) - (v[self._flexors] - self._vr_flex)
-        return np.clip(drive / self.effort_full_scale_mV, -1.0, 1.0)
+        out = np.empty(N_ACTUATORS)
+        efforts_kernel(v, self._extensors, self._flexors, self._vr_ext, self._vr_flex, self.effort_full_scale_mV, out)
+        return out
+
+    def kernel_args(self) -> tuple:
+        """The law's arrays in the order ``snn.cpg.closed_loop_step`` takes them."""
+        return (self._targets, self._ext, self._flex, self._extensors, self._flexors, self._vr_ext, self._vr_flex)

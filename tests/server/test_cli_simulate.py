@@ -35,9 +35,9 @@ def test_latch_run_writes_trace_spikes_summary_and_plot(tmp_path):
     assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and plot.stat().st_size > 20_000
 
 
-def test_reversible_run_with_stimulus_summarizes_the_reversal(tmp_path):
+def test_open_loop_reversible_run_summarizes_the_reversal(tmp_path):
     out = tmp_path / "rev"
-    result = invoke("--circuit", "reversible", "--duration", 3, "--stimulus-at", 1.5, "--out", out,
+    result = invoke("--circuit", "reversible", "--duration", 3, "--open-loop", "--stimulus-at", 1.5, "--out", out,
                     "--plot", tmp_path / "rev.png")  # fmt: skip
     assert result.exit_code == 0, result.output
     summary = json.loads((out / "summary.json").read_text())
@@ -46,9 +46,27 @@ def test_reversible_run_with_stimulus_summarizes_the_reversal(tmp_path):
     k = sequence.index("rD")
     assert sequence[k : k + 4] == ["rD", "rC", "rB", "rA"] and all(m.startswith("r") for m in sequence[k:])
     assert summary["stimuli"] == [{"t_ms": 1500.0, "cell": "aversive"}]
+    assert summary["loop"] == "open-robot" and summary["direction_changes"] == 1
     assert 250.0 < summary["period_ms"] < 350.0
     trace = pd.read_parquet(out / "trace.parquet")
     assert "v:aversive" in trace.columns and "v:flex4" in trace.columns and "v:rA.E1" in trace.columns
+    assert (tmp_path / "rev.png").stat().st_size > 20_000
+
+
+def test_closed_loop_run_walks_reverses_and_plots_open_vs_closed(tmp_path):
+    out, plot = tmp_path / "walk", tmp_path / "walk.png"
+    result = invoke("--circuit", "reversible", "--duration", 80, "--stimulus-at", 40, "--out", out, "--plot", plot)
+    assert result.exit_code == 0, result.output
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["loop"] == "closed" and summary["direction_changes"] == 1 and summary["k_p_pA"] == 150.0
+    forward, backward = summary["segments"]
+    assert forward["direction"] == "forward" and 1.5 < forward["speed_cm_per_min"] < 6.0
+    assert backward["direction"] == "reverse" and backward["speed_cm_per_min"] < -1.5
+    assert "forward_speed_cm_per_min" in summary
+    trace = pd.read_parquet(out / "trace.parquet")
+    assert {"z1", "z4", "effort1", "effort4", "x_cm"} <= set(trace.columns)
+    assert trace["z1"].max() > 0.9 and trace["z1"].min() < 0.1
+    assert plot.stat().st_size > 30_000
 
 
 @pytest.mark.parametrize(
@@ -62,6 +80,7 @@ def test_reversible_run_with_stimulus_summarizes_the_reversal(tmp_path):
         (["--circuit", "cpg", "--duration", 1, "--stimulus-at", 0.5], "needs the reversible circuit"),
         (["--circuit", "reversible", "--duration", 1, "--stimulus-at", 2], "before the end of the run"),
         (["--circuit", "reversible", "--duration", 1, "--stimulus-at", "soon"], "'soon' is not a number"),
+        (["--circuit", "cpg", "--duration", 1, "--k-p", -3], "--k-p -3"),
     ],
 )
 def test_bad_input_is_named_and_nothing_is_written(tmp_path, args, message):
@@ -75,7 +94,8 @@ def test_bad_input_is_named_and_nothing_is_written(tmp_path, args, message):
 
 def test_installed_console_script_runs(tmp_path):
     out = tmp_path / "ring"
-    cli = [sys.executable, "-m", "server.cli", "simulate", "--circuit", "cpg", "--duration", "1.2", "--out", str(out)]
+    cli = [sys.executable, "-m", "server.cli", "simulate", "--circuit", "cpg", "--duration", "1.2", "--open-loop",
+           "--out", str(out)]  # fmt: skip
     done = subprocess.run(cli, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert "A-B-C-D-A" in done.stdout

@@ -1,0 +1,272 @@
+"""The real robot on a BeagleBone: ADC over IIO sysfs, PWM over /sys/class/pwm, direction pins.
+
+Everything goes through files under ``sysfs_root`` (``/sys`` on the board),
+so tests run it against a fake tree in a temporary folder and check exactly
+what it writes. Direction pins use libgpiod (``gpiod``) on the board, or
+sysfs GPIO as the fallback. Every exit path (normal exit, exception, SIGINT,
+SIGTERM) writes zero duty cycles first. The configuration is a TOML file
+(``hardware/beaglebone.toml``, documented in docs/hardware.md).
+"""
+
+from __future__ import annotations
+
+import atexit
+import contextlib
+import os
+import signal
+import threading
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from hardware.robot import N_ACTUATORS, Fault, RobotFault
+
+DEFAULT_CONFIG = Path(__file__).with_name("beaglebone.toml")
+PWM_CEILING = 0.5
+
+
+@dataclass(frozen=True)
+class BeagleBoneConfig:
+    """The pin map and converter settings, validated on load."""
+
+    adc_device: str
+    adc_bits: int
+    adc_channels: tuple[int, ...]
+    raw_at_0: tuple[float, ...]
+    raw_at_1: tuple[float, ...]
+    pwm_frequency_hz: float
+    pwm_limit: float
+    pwm_outputs: tuple[tuple[int, int], ...]
+    direction_backend: str
+    gpiochip: str
+    gpio_lines: tuple[int, ...]
+    sysfs_gpios: tuple[int, ...]
+    extend_level: int
+    k_p_pA: float
+
+    @classmethod
+    def load(cls, path: Path | None = None) -> BeagleBoneConfig:
+        """Read and check a TOML configuration (the packaged default when ``path`` is None)."""
+        path = Path(path) if path is not None else DEFAULT_CONFIG
+        try:
+            raw = tomllib.loads(path.read_text())
+        except (OSError, tomllib.TOMLDecodeError) as error:
+            raise RobotFault(f"BeagleBone config {path}: {error}") from error
+        try:
+            adc, pwm, direction = raw["adc"], raw["pwm"], raw["direction"]
+            config = cls(
+                adc_device=str(adc["device"]), adc_bits=int(adc["bits"]), adc_channels=tuple(adc["channels"]),
+                raw_at_0=tuple(float(v) for v in adc["raw_at_0"]), raw_at_1=tuple(float(v) for v in adc["raw_at_1"]),
+                pwm_frequency_hz=float(pwm["frequency_hz"]), pwm_limit=float(pwm["limit"]),
+                pwm_outputs=tuple((int(o["chip"]), int(o["channel"])) for o in pwm["outputs"]),
+                direction_backend=str(direction.get("backend", "gpiod")), gpiochip=str(direction["gpiochip"]),
+                gpio_lines=tuple(int(v) for v in direction["lines"]),
+                sysfs_gpios=tuple(int(v) for v in direction["sysfs_gpios"]),
+                extend_level=int(direction.get("extend_level", 1)),
+                k_p_pA=float(raw.get("loop", {}).get("k_p_pA", 25.0)),
+            )  # fmt: skip
+        except (KeyError, TypeError, ValueError) as error:
+            raise RobotFault(f"BeagleBone config {path}: missing or malformed entry {error}") from error
+        config._check(path)
+        return config
+
+    def _check(self, path: Path) -> None:
+        def need(ok: bool, what: str) -> None:
+            if not ok:
+                raise RobotFault(f"BeagleBone config {path}: {what}")
+
+        for name in ("adc_channels", "raw_at_0", "raw_at_1", "pwm_outputs", "gpio_lines", "sysfs_gpios"):
+            need(len(getattr(self, name)) == N_ACTUATORS, f"{name} needs {N_ACTUATORS} entries, one per actuator")
+        need(8 <= self.adc_bits <= 16, f"adc bits = {self.adc_bits}; expected 8 to 16")
+        spans = zip(self.raw_at_0, self.raw_at_1, strict=True)
+        need(all(a != b for a, b in spans), "raw_at_0 and raw_at_1 must differ for every actuator")
+        need(0 < self.pwm_frequency_hz <= 1e6, f"pwm frequency_hz = {self.pwm_frequency_hz}; expected 0 < f <= 1 MHz")
+        need(0 < self.pwm_limit <= PWM_CEILING, f"pwm limit = {self.pwm_limit}; allowed 0 < limit <= {PWM_CEILING}")
+        need(self.direction_backend in ("gpiod", "sysfs"), f"direction backend {self.direction_backend!r}; "
+                                                           "use 'gpiod' or 'sysfs'")  # fmt: skip
+        need(self.extend_level in (0, 1), "extend_level must be 0 or 1")
+
+
+class _SysfsGpio:
+    """Direction pins through /sys/class/gpio (the fallback)."""
+
+    def __init__(self, root: Path, gpios: tuple[int, ...]) -> None:
+        base = root / "class" / "gpio"
+        self._files = []
+        for gpio in gpios:
+            pin = base / f"gpio{gpio}"
+            if not pin.exists():
+                _write(base / "export", str(gpio))
+            _write(pin / "direction", "out")
+            self._files.append(pin / "value")
+
+    def set(self, actuator: int, level: int) -> None:
+        _write(self._files[actuator], str(level))
+
+
+class _GpiodLines:
+    """Direction pins through libgpiod (python package ``gpiod``, v2 API)."""
+
+    def __init__(self, chip: str, lines: tuple[int, ...]) -> None:
+        try:
+            import gpiod
+            from gpiod.line import Direction, Value
+        except ImportError as error:
+            raise RobotFault("the gpiod package is not installed; install it or set [direction] backend = "
+                             "\"sysfs\"") from error  # fmt: skip
+        self._value = Value
+        self._lines = lines
+        settings = gpiod.LineSettings(direction=Direction.OUTPUT, output_value=Value.INACTIVE)
+        try:
+            self._request = gpiod.request_lines(chip, consumer="cpgbot", config={tuple(lines): settings})
+        except OSError as error:
+            raise RobotFault(f"cannot claim direction lines {lines} on {chip}: {error}") from error
+
+    def set(self, actuator: int, level: int) -> None:
+        self._request.set_value(self._lines[actuator], self._value.ACTIVE if level else self._value.INACTIVE)
+
+
+def _write(path: Path, text: str) -> None:
+    try:
+        with open(path, "w") as f:
+            f.write(text)
+    except OSError as error:
+        raise RobotFault(f"cannot write {text!r} to {path}: {error.strerror or error}") from error
+
+
+class BeagleBoneRobot:
+    """The robot on the board; ``sysfs_root`` is ``/sys`` there and a fake tree in tests."""
+
+    name = "beaglebone"
+
+    def __init__(self, config: BeagleBoneConfig | None = None, sysfs_root: Path = Path("/sys"),
+                 exit_guards: bool = True) -> None:  # fmt: skip
+        self.config = config or BeagleBoneConfig.load()
+        self.root = Path(sysfs_root)
+        self.pwm_limit = self.config.pwm_limit
+        self._faults: list[Fault] = []
+        self._lock = threading.Lock()
+        self._duty_files: list[Path] = []
+        self._closed = False
+        cfg = self.config
+        self.period_ns = int(round(1e9 / cfg.pwm_frequency_hz))
+        # Check every file before anything moves: a missing one is a clear error now, not a crash mid-run.
+        adc_dir = self.root / "bus" / "iio" / "devices" / cfg.adc_device
+        self._adc_fds = []
+        for channel in cfg.adc_channels:
+            path = adc_dir / f"in_voltage{channel}_raw"
+            try:
+                fd = os.open(path, os.O_RDONLY)
+                os.pread(fd, 16, 0)
+            except OSError as error:
+                self._close_fds()
+                raise RobotFault(f"ADC channel {channel}: cannot read {path}: {error.strerror or error}") from error
+            self._adc_fds.append(fd)
+        for chip, channel in cfg.pwm_outputs:
+            chip_dir = self.root / "class" / "pwm" / f"pwmchip{chip}"
+            pwm_dir = chip_dir / f"pwm{channel}"
+            if not pwm_dir.exists():
+                if not chip_dir.exists():
+                    self._close_fds()
+                    raise RobotFault(f"PWM chip {chip_dir} does not exist; is the PWM overlay loaded?")
+                _write(chip_dir / "export", str(channel))
+            self._duty_files.append(pwm_dir / "duty_cycle")
+            _write(pwm_dir / "duty_cycle", "0")
+            _write(pwm_dir / "period", str(self.period_ns))
+            _write(pwm_dir / "enable", "1")
+        self._last_duty = [0] * N_ACTUATORS
+        self._last_level = [-1] * N_ACTUATORS
+        if cfg.direction_backend == "sysfs" or self.root != Path("/sys"):
+            self._gpio = _SysfsGpio(self.root, cfg.sysfs_gpios)
+        else:
+            self._gpio = _GpiodLines(cfg.gpiochip, cfg.gpio_lines)
+        self._scale = [(cfg.raw_at_0[a], cfg.raw_at_1[a] - cfg.raw_at_0[a]) for a in range(N_ACTUATORS)]
+        if exit_guards:
+            self._install_exit_guards()
+
+    def read_positions(self) -> np.ndarray:
+        """Extensions z (4,) from the potentiometers (not clipped: the safety layer judges range)."""
+        z = np.empty(N_ACTUATORS)
+        for a, fd in enumerate(self._adc_fds):
+            try:
+                raw = float(os.pread(fd, 16, 0))
+            except (OSError, ValueError) as error:
+                self.stop()
+                raise RobotFault(f"ADC channel {self.config.adc_channels[a]} unreadable: {error}") from error
+            offset, span = self._scale[a]
+            z[a] = (raw - offset) / span
+        return z
+
+    def apply_efforts(self, efforts: np.ndarray) -> None:
+        """Direction pin from the sign, duty = |effort| x pwm_limit x period (ns); unchanged values stay unwritten."""
+        values = [float(e) for e in efforts]
+        if len(values) != N_ACTUATORS or not all(np.isfinite(values)):
+            self.stop()
+            raise RobotFault(f"efforts {efforts!r}: need {N_ACTUATORS} finite values in [-1, 1]")
+        with self._lock:
+            if self._closed:
+                return
+            for a, e in enumerate(values):
+                e = min(1.0, max(-1.0, e))
+                duty = int(round(abs(e) * self.pwm_limit * self.period_ns))
+                level = self.config.extend_level if e >= 0 else 1 - self.config.extend_level
+                if duty and level != self._last_level[a]:
+                    if self._last_duty[a]:
+                        _write(self._duty_files[a], "0")  # never reverse under power
+                        self._last_duty[a] = 0
+                    self._gpio.set(a, level)
+                    self._last_level[a] = level
+                if duty != self._last_duty[a]:
+                    _write(self._duty_files[a], str(duty))
+                    self._last_duty[a] = duty
+
+    def stop(self) -> None:
+        """Zero duty on every output (always written, idempotent)."""
+        with self._lock:
+            for a, path in enumerate(self._duty_files):
+                with contextlib.suppress(RobotFault):
+                    _write(path, "0")
+                self._last_duty[a] = 0
+
+    def faults(self) -> list[Fault]:
+        faults, self._faults = self._faults, []
+        return faults
+
+    def close(self) -> None:
+        """Stop the motors and release the files (idempotent)."""
+        self.stop()
+        with self._lock:
+            self._closed = True
+        self._close_fds()
+
+    def __enter__(self) -> BeagleBoneRobot:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def _close_fds(self) -> None:
+        for fd in self._adc_fds:
+            with contextlib.suppress(OSError):
+                os.close(fd)
+        self._adc_fds = []
+
+    def _install_exit_guards(self) -> None:
+        atexit.register(self.stop)
+        if threading.current_thread() is not threading.main_thread():
+            return
+        for signum in (signal.SIGTERM, signal.SIGINT):
+            previous = signal.getsignal(signum)
+
+            def handler(num, frame, previous=previous):
+                self.stop()
+                if callable(previous):
+                    previous(num, frame)
+                elif num == signal.SIGINT:
+                    raise KeyboardInterrupt
+                else:
+                    raise SystemExit(128 + num)
+
+            signal.signal(signum, handler)

@@ -1,0 +1,53 @@
+"""The Robot protocol: what the real-time loop needs from any robot."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+N_ACTUATORS = 4
+
+
+class RobotFault(RuntimeError):
+    """A robot that cannot be driven safely (missing device, unreadable sensor, ...)."""
+
+
+@dataclass(frozen=True)
+class Fault:
+    """A fault seen by a robot or by the safety monitor: what, where (actuator or None), when (ms)."""
+
+    kind: str
+    message: str
+    actuator: int | None = None
+    t_ms: float | None = None
+
+    def to_dict(self) -> dict:
+        return {"kind": self.kind, "message": self.message, "actuator": self.actuator, "t_ms": self.t_ms}
+
+
+@runtime_checkable
+class Robot(Protocol):
+    """Four linear actuators with position sensors.
+
+    ``read_positions`` returns the extensions z (4,) in [0, 1] (1 = fully
+    extended); ``apply_efforts`` takes efforts (4,) in [-1, 1] (sign is the
+    motor direction, magnitude the duty cycle as a fraction of the PWM
+    limit); ``stop`` sets every effort to zero and is idempotent; ``faults``
+    returns the faults the robot itself has seen since the last call.
+    """
+
+    name: str
+    #: Duty cycle (fraction) of an effort of 1; the runtime sets it.
+    pwm_limit: float
+
+    def read_positions(self) -> np.ndarray: ...
+
+    def apply_efforts(self, efforts: np.ndarray) -> None: ...
+
+    def stop(self) -> None: ...
+
+    def faults(self) -> list[Fault]: ...
+
+    def close(self) -> None: ...

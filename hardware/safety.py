@@ -1,0 +1,141 @@
+"""Safety in one place: duty limit, soft stroke limits, sensor faults, watchdog bound.
+
+``SafetyMonitor.check`` runs every step between the controller and the
+robot: it takes the sensor reading and the efforts the controller wants and
+returns the efforts that may be applied, or raises ``SafetyFault`` (the
+runtime then zeroes every effort before anything else and enters
+``faulted``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from hardware.robot import N_ACTUATORS, Fault
+
+
+@dataclass(frozen=True)
+class SafetyLimits:
+    """Limits of the robot path; all checked at construction."""
+
+    #: PWM duty cycle (fraction) that an effort of 1 means, and the ceiling
+    #: that no setting may raise it above.
+    pwm_limit: float = 0.3
+    pwm_ceiling: float = 0.5
+    #: No drive further into an end stop beyond these extensions.
+    soft_min: float = 0.02
+    soft_max: float = 0.98
+    #: A reading outside [-margin, 1 + margin] is a broken sensor.
+    range_margin: float = 0.02
+    #: Largest credible change of a reading between two steps (stroke).
+    max_jump: float = 0.05
+    #: Driving for this long (ms) without the reading moving by ``stuck_change``.
+    stuck_ms: float = 600.0
+    stuck_change: float = 0.01
+    #: Efforts below this magnitude do not count as driving.
+    drive_threshold: float = 0.1
+    #: The loop may miss a deadline by at most this much (ms).
+    watchdog_ms: float = 50.0
+
+    def __post_init__(self) -> None:
+        rules = {
+            "pwm_limit": 0 < self.pwm_limit <= self.pwm_ceiling,
+            "pwm_ceiling": 0 < self.pwm_ceiling <= 1,
+            "soft_min": 0 <= self.soft_min < self.soft_max,
+            "soft_max": self.soft_min < self.soft_max <= 1,
+            "range_margin": 0 <= self.range_margin < 0.5,
+            "max_jump": 0 < self.max_jump <= 1,
+            "stuck_ms": self.stuck_ms > 0,
+            "stuck_change": 0 < self.stuck_change < 1,
+            "drive_threshold": 0 <= self.drive_threshold < 1,
+            "watchdog_ms": self.watchdog_ms > 0,
+        }
+        for name, ok in rules.items():
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and ok):
+                raise ValueError(f"safety limit {name} = {value!r} is out of range")
+
+
+def check_pwm_limit(value: float, ceiling: float) -> float:
+    """``value`` as a duty fraction if 0 < value <= ceiling, else ValueError naming both."""
+    if not isinstance(value, (int, float)) or not math.isfinite(value) or not 0 < value <= ceiling:
+        raise ValueError(f"pwm_limit = {value!r}: the duty limit must satisfy 0 < pwm_limit <= {ceiling:g}")
+    return float(value)
+
+
+class SafetyFault(RuntimeError):
+    """A fault that stops the motors; carries the ``Fault`` record."""
+
+    def __init__(self, fault: Fault) -> None:
+        super().__init__(fault.message)
+        self.fault = fault
+
+
+class SafetyMonitor:
+    """Per-step checks of readings and efforts (stateful: it remembers the last reading).
+
+    Written with plain floats: for four actuators that is several times
+    faster than numpy, and it runs every step.
+    """
+
+    def __init__(self, limits: SafetyLimits | None = None) -> None:
+        self.limits = limits or SafetyLimits()
+        self.reset()
+
+    def reset(self) -> None:
+        self._last: list[float] | None = None
+        self._reference = [0.0] * N_ACTUATORS
+        self._driven_ms = [0.0] * N_ACTUATORS
+
+    def check(self, z: np.ndarray, efforts: np.ndarray, dt_ms: float, t_ms: float | None = None) -> np.ndarray:
+        """Efforts (4,) safe to apply for reading ``z`` (4,), or raise SafetyFault."""
+        lim = self.limits
+        zs = [float(v) for v in z]
+        es = [float(e) for e in efforts]
+        if len(zs) != N_ACTUATORS or len(es) != N_ACTUATORS:
+            raise SafetyFault(Fault("shape", f"got {len(zs)} readings and {len(es)} efforts; need 4 each", None, t_ms))
+        low, high = -lim.range_margin, 1.0 + lim.range_margin
+        for a, value in enumerate(zs):
+            if not (low <= value <= high):  # also catches NaN
+                raise SafetyFault(Fault("sensor_range", f"actuator {a + 1}: reading {value!r} is outside [0, 1]",
+                                        a + 1, t_ms))  # fmt: skip
+        for a, value in enumerate(es):
+            if not math.isfinite(value):
+                raise SafetyFault(Fault("effort", f"actuator {a + 1}: controller gave effort {value!r}", a + 1, t_ms))
+        last = self._last
+        if last is None:
+            self._reference = list(zs)
+        else:
+            for a in range(N_ACTUATORS):
+                jump = abs(zs[a] - last[a])
+                if jump > lim.max_jump:
+                    message = (f"actuator {a + 1}: reading jumped by {jump:.3f} of the stroke in one step "
+                               f"(at most {lim.max_jump} is credible)")  # fmt: skip
+                    raise SafetyFault(Fault("sensor_jump", message, a + 1, t_ms))
+        self._last = zs
+        safe = []
+        for a in range(N_ACTUATORS):
+            e = min(1.0, max(-1.0, es[a]))
+            # Soft stroke limits: no drive further into an end stop.
+            if (zs[a] >= lim.soft_max and e > 0.0) or (zs[a] <= lim.soft_min and e < 0.0):
+                e = 0.0
+            # Stuck sensor: time spent driving without the reading moving.
+            if abs(zs[a] - self._reference[a]) >= lim.stuck_change:
+                self._reference[a] = zs[a]
+                self._driven_ms[a] = 0.0
+            if abs(e) > lim.drive_threshold:
+                self._driven_ms[a] += dt_ms
+                if self._driven_ms[a] > lim.stuck_ms:
+                    raise SafetyFault(Fault("sensor_stuck", f"actuator {a + 1}: driven for {self._driven_ms[a]:.0f} "
+                                            f"ms but the reading stayed at {zs[a]:.3f}", a + 1, t_ms))  # fmt: skip
+            safe.append(e)
+        return np.array(safe)
+
+    def check_lateness(self, lateness_ms: float, t_ms: float | None = None) -> None:
+        """Raise SafetyFault when the loop missed its deadline by more than the watchdog bound."""
+        if lateness_ms > self.limits.watchdog_ms:
+            raise SafetyFault(Fault("watchdog", f"loop missed its deadline by {lateness_ms:.1f} ms (bound "
+                                    f"{self.limits.watchdog_ms:g} ms)", None, t_ms))  # fmt: skip

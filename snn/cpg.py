@@ -1,0 +1,186 @@
+"""The CPG as the robot loop uses it: network, controller law, module activity, stimuli.
+
+``CpgController.step(z)`` takes the actuator extensions, adds the
+proprioceptive feedback and any pending stimulus pulse to the network's
+input, advances the network one step and returns the muscle efforts. It
+knows nothing of the robot: the runtime (``server.runtime``) and the
+offline driver couple it to one. One compiled call does the whole step.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from snn import kernels
+from snn.cells import ModelError
+from snn.circuits import REVERSE_PREFIX, reversible_cpg
+from snn.controller import K_P_PA, ControllerLaw, efforts_kernel, feedback_kernel
+from snn.network import Network
+from snn.protocols import STIMULUS_CELL
+from snn.simulator import KICK_AMPLITUDE_PA, KICK_DURATION_MS, Simulator
+
+#: A module counts as active while its output cell E2 fired at least twice
+#: within this window (ms): a latch cycling (period ~42 ms), not the one
+#: stray spike of a module just reset or one held back by feedback.
+ACTIVE_WINDOW_MS = 100.0
+#: How long (ms) a module entered by a kick is spared its feedback, until its
+#: own activity takes over the gate.
+ENTRY_HOLD_MS = 150.0
+
+
+@njit(cache=True)
+def update_activity(spiked, e2_cells, last_e2, t_ms, window_ms, active):
+    """Record E2 spikes of the step ending at ``t_ms``; returns the newest active module or -1.
+
+    ``last_e2`` (n_modules, 2) holds each module's last two E2 spike times
+    (ms); ``active`` (n_modules,) is set where both lie within ``window_ms``.
+    """
+    newest = -1
+    newest_t = -np.inf
+    for m in range(e2_cells.shape[0]):
+        if spiked[e2_cells[m]]:
+            last_e2[m, 0] = last_e2[m, 1]
+            last_e2[m, 1] = t_ms
+        active[m] = last_e2[m, 0] >= t_ms - window_ms
+        if active[m] and last_e2[m, 1] > newest_t:
+            newest_t = last_e2[m, 1]
+            newest = m
+    return newest
+
+
+@njit(cache=True)
+def closed_loop_step(z, v, u, x, y, params, indptr, indices, gdata, dt, work, spiked, frac, i_ext,
+                     feedback_on, gate_on, k_p, targets, ext, flex, extensors, flexors, vr_ext, vr_flex,
+                     full_scale, cell_module, kick_left, kick_pA, hold_until, e2_cells, last_e2, window_ms,
+                     active, t_end_ms, efforts):  # fmt: skip
+    """Feedback (gated), kicks, one network step, activity and efforts; returns the newest active module or -1."""
+    if feedback_on:
+        feedback_kernel(z, k_p, targets, ext, flex, i_ext)
+        if gate_on:
+            t0 = t_end_ms - dt
+            for i in range(i_ext.shape[0]):
+                m = cell_module[i]
+                if m >= 0 and (active[m] or hold_until[m] > t0):
+                    i_ext[i] = 0.0
+    else:
+        i_ext[:] = 0.0
+    for i in range(i_ext.shape[0]):
+        if kick_left[i] > 0:
+            i_ext[i] += kick_pA
+            kick_left[i] -= 1
+    kernels.advance(v, u, x, y, params, indptr, indices, gdata, i_ext, dt, work, spiked, frac)
+    newest = update_activity(spiked, e2_cells, last_e2, t_end_ms, window_ms, active)
+    efforts_kernel(v, extensors, flexors, vr_ext, vr_flex, full_scale, efforts)
+    return newest
+
+
+class CpgController:
+    """The reversible CPG stepped in closed loop; ``step(z)`` returns efforts (4,) in [-1, 1].
+
+    Proprioceptive feedback (SPEC section 5) holds each module until its
+    predecessor's movement is complete. It is gated off in the modules that
+    are active themselves: a latch does not survive more than about 40 pA of
+    tonic inhibition of E1, so without the gate a start or a reversal in a
+    pose that contradicts the entered state would deadlock the ring. A
+    module entered by a kick (the start, or the entry module of a reversal)
+    is spared its feedback for ``ENTRY_HOLD_MS`` until its activity shows.
+    """
+
+    def __init__(self, network: Network | None = None, dt_ms: float = 0.5, k_p_pA: float = K_P_PA,
+                 gate_active: bool = True) -> None:  # fmt: skip
+        self.network = reversible_cpg() if network is None else network
+        self.sim = Simulator(self.network, dt_ms)
+        self.law = ControllerLaw(self.network, k_p_pA)
+        self.gate_active = gate_active
+        self.feedback = True
+        net = self.network
+        self.modules = net.modules
+        module_index = {m: k for k, m in enumerate(self.modules)}
+        owner = [label.split(".")[0] if label.endswith(".E1") else "" for label in net.labels]
+        self._cell_module = np.array([module_index.get(name, -1) for name in owner], dtype=np.int64)
+        self._e2 = net.indices([f"{m}.E2" for m in self.modules])
+        self._last_e2 = np.full((len(self.modules), 2), -np.inf)
+        self.active = np.zeros(len(self.modules), dtype=np.bool_)
+        self._hold_until = np.full(len(self.modules), -np.inf)
+        self._kick_left = np.zeros(net.n_cells, dtype=np.int64)
+        self._kick_steps = max(1, round(KICK_DURATION_MS / dt_ms))
+        self._i_ext = np.zeros(net.n_cells)
+        self._work = np.empty((kernels.N_WORK, net.n_cells))
+        self._frac = np.zeros(net.n_cells)
+        self.efforts = np.zeros(4)
+        self.active_module: str | None = None
+        self.stimuli: list[tuple[float, str]] = []
+
+    def warm_up(self) -> None:
+        """Compile (or load from cache) the step kernel on a scratch copy, so the first real step is fast."""
+        scratch = CpgController(self.network, self.sim.dt_ms, self.law.k_p_pA, self.gate_active)
+        scratch.step(np.full(4, 0.5))
+
+    @property
+    def t_ms(self) -> float:
+        return self.sim.t_ms
+
+    @property
+    def spike_frac(self) -> np.ndarray:
+        """For each cell that spiked in the last step, when (fraction of the step); else 0."""
+        return self._frac
+
+    @property
+    def k_p_pA(self) -> float:
+        return self.law.k_p_pA
+
+    @k_p_pA.setter
+    def k_p_pA(self, value: float) -> None:
+        if not np.isfinite(value) or value < 0:
+            raise ModelError(f"k_p = {value} pA; the feedback gain must be finite and >= 0")
+        self.law.k_p_pA = float(value)
+
+    @property
+    def direction(self) -> str:
+        """``forward`` or ``reverse``: the ring of the module active last."""
+        last = self.active_module
+        return "reverse" if last is not None and last.startswith(REVERSE_PREFIX) else "forward"
+
+    def kick(self, label: str) -> None:
+        """Queue a single-spike current pulse into cell ``label`` (delivered over the next steps).
+
+        A module whose E1 the pulse sets (directly, or through a sensory
+        neuron) is spared its feedback while it starts.
+        """
+        cell = self.network.index(label)
+        self._kick_left[cell] = self._kick_steps
+        for target in [cell, *np.flatnonzero(self.network.G[:, cell])]:
+            module = self._cell_module[target]
+            if module >= 0:
+                self._hold_until[module] = self.t_ms + ENTRY_HOLD_MS
+
+    def start(self) -> None:
+        """Start the gait: one spike of A.E1."""
+        self.kick("A.E1")
+
+    def trigger_aversive(self) -> tuple[str, str]:
+        """Deliver the aversive stimulus; returns (direction before, direction expected after)."""
+        before = self.direction
+        cell = STIMULUS_CELL[before]
+        self.kick(cell)
+        self.stimuli.append((self.t_ms, cell))
+        return before, "reverse" if before == "forward" else "forward"
+
+    def step(self, z: np.ndarray) -> np.ndarray:
+        """One step: feedback from extensions ``z`` (4,), pending stimuli, network, efforts (4,)."""
+        sim = self.sim
+        v, u, x, y = sim.state
+        indptr, indices, gdata = sim._indptr, sim._indices, sim._gdata
+        newest = closed_loop_step(
+            np.asarray(z, dtype=np.float64), v, u, x, y, sim._params, indptr, indices, gdata, sim.dt_ms, self._work,
+            sim.spiked, self._frac, self._i_ext, self.feedback, self.gate_active, self.law.k_p_pA,
+            *self.law.kernel_args(), self.law.effort_full_scale_mV, self._cell_module, self._kick_left,
+            KICK_AMPLITUDE_PA, self._hold_until, self._e2, self._last_e2, ACTIVE_WINDOW_MS, self.active,
+            (sim.steps + 1) * sim.dt_ms, self.efforts,
+        )  # fmt: skip
+        sim.steps += 1
+        sim.t_ms = sim.steps * sim.dt_ms
+        if newest >= 0:
+            self.active_module = self.modules[newest]
+        return self.efforts

@@ -1,0 +1,43 @@
+"""The safety layer: limits, sensor faults."""
+
+import numpy as np
+import pytest
+
+from hardware.safety import SafetyFault, SafetyLimits, SafetyMonitor
+
+
+def test_soft_stroke_limits_stop_drive_into_an_end_stop():
+    monitor = SafetyMonitor()
+    safe = monitor.check(np.array([0.99, 0.01, 0.99, 0.5]), np.array([0.8, -0.8, -0.8, 2.0]), 0.5)
+    np.testing.assert_array_equal(safe, [0.0, 0.0, -0.8, 1.0])
+
+
+@pytest.mark.parametrize(("reading", "kind"), [(1.2, "sensor_range"), (np.nan, "sensor_range"), (-0.5, "sensor_range")])
+def test_out_of_range_reading_is_a_fault(reading, kind):
+    with pytest.raises(SafetyFault) as info:
+        SafetyMonitor().check(np.array([0.5, reading, 0.5, 0.5]), np.zeros(4), 0.5)
+    assert info.value.fault.kind == kind and info.value.fault.actuator == 2
+
+
+def test_jumping_reading_is_a_fault():
+    monitor = SafetyMonitor()
+    monitor.check(np.full(4, 0.5), np.zeros(4), 0.5)
+    with pytest.raises(SafetyFault, match="jumped by 0.300"):
+        monitor.check(np.array([0.5, 0.5, 0.8, 0.5]), np.zeros(4), 0.5)
+
+
+def test_stuck_reading_while_driving_is_a_fault_but_holding_still_is_not():
+    monitor = SafetyMonitor(SafetyLimits(stuck_ms=100.0))
+    for _ in range(1000):  # no drive, no movement: fine
+        monitor.check(np.full(4, 0.5), np.zeros(4), 0.5)
+    with pytest.raises(SafetyFault) as info:
+        for _ in range(400):
+            monitor.check(np.full(4, 0.5), np.array([0.0, 0.0, 0.9, 0.0]), 0.5)
+    assert info.value.fault.kind == "sensor_stuck" and info.value.fault.actuator == 3
+
+
+def test_unsafe_limits_are_rejected():
+    with pytest.raises(ValueError, match="pwm_limit"):
+        SafetyLimits(pwm_limit=0.8)
+    with pytest.raises(ValueError, match="watchdog_ms"):
+        SafetyLimits(watchdog_ms=-1.0)
