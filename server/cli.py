@@ -115,6 +115,98 @@ def simulate(
                f"{'' if speed is None else f'; forward speed {speed:.2f} cm/min'}; wrote {out}")  # fmt: skip
 
 
+def _resolution(text: str) -> tuple[int, int]:
+    try:
+        width, height = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        fail(f"--resolution {text!r}: write WIDTHxHEIGHT, e.g. 1280x720")
+    if not (160 <= width <= 4096 and 120 <= height <= 4096):
+        fail(f"--resolution {text}: width 160-4096 and height 120-4096 pixels are allowed")
+    return width, height
+
+
+@app.command("render-video")
+def render_video(
+    duration: Annotated[float, typer.Option(help="Length of the video (s).")],
+    out: Annotated[Path, typer.Option(help="Video file to write (.mp4 or .avi).")],
+    truth: Annotated[Path, typer.Option(help="Ground-truth CSV to write.")],
+    reverse_at: Annotated[float | None, typer.Option(help="Aversive stimulus at this time (s).")] = None,
+    resolution: Annotated[str, typer.Option(help="WIDTHxHEIGHT in pixels.")] = "1280x720",
+    fps: Annotated[float, typer.Option(help="Frames per second.")] = 30.0,
+    codec: Annotated[str, typer.Option(help="FourCC: mp4v (MPEG-4) or MJPG.")] = "mp4v",
+    noise: Annotated[float, typer.Option(help="Sensor noise (grey levels, sigma).")] = 4.0,
+    drop_fraction: Annotated[float, typer.Option(help="Fraction of frames lost (written black).")] = 0.0,
+    hide_marker: Annotated[int | None, typer.Option(help="Hide this marker (0-2) behind an occluder...")] = None,
+    hide_from: Annotated[float, typer.Option(help="... from this time (s) ...")] = 0.0,
+    hide_for: Annotated[float, typer.Option(help="... for this long (s).")] = 0.0,
+    seed: Annotated[int, typer.Option(help="Random seed of noise and texture.")] = 0,
+) -> None:
+    """Render a synthetic overhead video of the simulated robot walking, with ground truth."""
+    import numpy as np
+
+    from mocap.config import MocapError
+    from mocap.render import RenderSettings
+    from mocap.render import render_video as render
+    from server.closed_loop import marker_trajectories, run_robot
+
+    width, height = _resolution(resolution)
+    if not math.isfinite(duration) or not 0 < duration <= 3600:
+        fail(f"--duration {duration:g}: give 0 < duration <= 3600 s")
+    if not math.isfinite(fps) or not 1 <= fps <= 240:
+        fail(f"--fps {fps:g}: give 1 to 240 frames per second")
+    if reverse_at is not None and not 0 < reverse_at < duration:
+        fail(f"--reverse-at {reverse_at:g}: it must lie inside the video (0 to {duration:g} s)")
+    if not 0 <= drop_fraction < 1:
+        fail(f"--drop-fraction {drop_fraction:g}: give a fraction in [0, 1)")
+    if hide_marker is not None and hide_marker not in (0, 1, 2):
+        fail(f"--hide-marker {hide_marker}: markers are 0 (front left), 1 (front right), 2 (rear)")
+    settings = RenderSettings(width=width, height=height, fps=fps, codec=codec, noise_sigma=noise,
+                              drop_fraction=drop_fraction, hide_marker=hide_marker, hide_from_s=hide_from,
+                              hide_for_s=hide_for, seed=seed,
+                              origin_px=(0.3 * width, 0.53 * height), px_per_cm=30.0 * width / 1280)  # fmt: skip
+    t_s = np.arange(round(duration * fps)) / fps
+    run = run_robot("reversible", duration * 1000.0 + 1.0, stimulus_at_ms=[] if reverse_at is None else
+                    [reverse_at * 1000.0], seed=seed)  # fmt: skip
+    markers = marker_trajectories(run, t_s)
+    for path in (out, truth):
+        path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        render(markers, t_s, out, truth, settings)
+    except MocapError as error:
+        fail(str(error))
+    typer.echo(f"wrote {out} ({len(t_s)} frames, {width}x{height} at {fps:g} fps) and {truth}")
+
+
+@app.command()
+def mocap(
+    video: Annotated[Path, typer.Argument(help="Overhead video of the robot.")],
+    out: Annotated[Path, typer.Option(help="Folder for tracks.csv, summary.json, traces.png, displacement.png.")],
+    config: Annotated[Path | None, typer.Option(help="Mocap TOML config (docs/mocap.md).")] = None,
+) -> None:
+    """Track the three magenta markers and measure the forward speed."""
+    from rich.progress import Progress
+
+    from mocap.config import MocapConfig, MocapError
+    from mocap.pipeline import analyze_video
+    from server.mocap_files import write_mocap
+
+    try:
+        cfg = MocapConfig.load(config)
+        with Progress(transient=True, disable=not sys.stderr.isatty()) as progress:
+            task = progress.add_task(f"tracking {video.name}", total=None)
+            result = analyze_video(video, cfg, progress=lambda k, n: progress.update(task, completed=k, total=n))
+    except MocapError as error:
+        fail(str(error))
+    info = write_mocap(result, out, {"video": str(video), "config": str(config) if config else "default"})
+    if result.status != "ok":
+        typer.secho(f"{video}: {result.message}; wrote {out}", err=True, fg=typer.colors.YELLOW)
+        raise typer.Exit(code=3)
+    speed, err = info["speed_cm_per_min"], info["speed_stderr"]
+    parts = ", ".join(f"{s['direction']} {s['speed_cm_per_min']:+.2f} cm/min" for s in info["segments"])
+    typer.echo(f"{video}: {info['frames']} frames, scale {info['scale_cm_per_px']:.4f} cm/px, forward speed "
+               f"{speed:.3f} +- {err:.3f} cm/min ({parts}); wrote {out}")  # fmt: skip
+
+
 def main() -> None:
     app()
 

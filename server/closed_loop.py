@@ -96,3 +96,11 @@ def forward_speed_cm_per_min(t_ms: np.ndarray, x_cm: np.ndarray) -> float | None
         return None
     slope_cm_per_ms = np.polyfit(t_ms - t_ms[0], x_cm, 1)[0]
     return float(slope_cm_per_ms * 60_000.0)
+
+
+def marker_trajectories(run: RobotRun, t_s: np.ndarray) -> np.ndarray:
+    """World positions (cm) of the three markers at times ``t_s`` (s), shape (n, 3, 2), from a robot run."""
+    from hardware.kinematics import marker_positions_cm
+
+    index = np.clip(np.searchsorted(run.t_ms, np.asarray(t_s) * 1000.0), 0, len(run.t_ms) - 1)
+    return np.stack([marker_positions_cm(run.x_cm[k], 0.0, 0.0, run.z[k]) for k in index])

@@ -8,6 +8,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
 
 from snn.activity import module_bursts  # noqa: E402
 from snn.simulator import SimulationResult  # noqa: E402
@@ -111,6 +112,32 @@ def open_vs_closed(open_run, closed_run, path: Path, open_window_s: float = 2.0)
     _save(fig, path)
 
 
+def displacement(result, path: Path) -> None:
+    """SPEC figure 'forward displacement against time': centroid and each marker, with the fitted segments."""
+    fig, ax = plt.subplots(figsize=(9, 4.5), constrained_layout=True)
+    if result.displacement_cm is not None:
+        names = ("front left", "front right", "rear")
+        for m in range(result.marker_displacement_cm.shape[1]):
+            ax.plot(result.t_s, result.marker_displacement_cm[:, m], lw=0.6, alpha=0.6, label=names[m])
+        ax.plot(result.t_s, result.displacement_cm, color="k", lw=1.4, label="centroid")
+        for seg in result.segments:
+            t = np.array([seg["start_s"], seg["end_s"]])
+            inside = (result.t_s >= t[0]) & (result.t_s <= t[1]) & np.isfinite(result.displacement_cm)
+            if inside.any():
+                d0 = np.median(result.displacement_cm[inside] - seg["speed_cm_per_min"] / 60 * result.t_s[inside])
+                line = d0 + seg["speed_cm_per_min"] / 60 * t
+                ax.plot(t, line, color="tab:red", ls="--", lw=1.2)
+                ax.annotate(f"{seg['speed_cm_per_min']:+.2f} cm/min", (t.mean(), line.mean()), xytext=(0, 10),
+                            textcoords="offset points", color="tab:red", ha="center")  # fmt: skip
+        ax.legend(loc="best", frameon=False, fontsize=8)
+    else:
+        ax.text(0.5, 0.5, result.message, ha="center", va="center", transform=ax.transAxes)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("forward displacement (cm)")
+    ax.set_title("Forward displacement of the robot (motion capture)")
+    _save(fig, path)
+
+
 def _save(fig, path: Path) -> None:
     path = Path(path)
     tmp = path.with_name(f".{path.stem}.partial{path.suffix}")
@@ -119,4 +146,4 @@ def _save(fig, path: Path) -> None:
     tmp.replace(path)
 
 
-__all__ = ["latch_activity", "open_vs_closed", "ring_activity"]
+__all__ = ["displacement", "latch_activity", "open_vs_closed", "ring_activity"]

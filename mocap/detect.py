@@ -1,0 +1,95 @@
+"""Finding magenta markers in one frame: segment, clean, label, filter, refine.
+
+``locate`` is a thin function over small public stages, each testable alone
+(after trackpy's ``locate``): a coarse search on a shrunken frame finds
+candidate blobs cheaply, and each candidate is refined at full resolution
+in a window around it, where the centroid is weighted by saturation so the
+anti-aliased rim contributes in proportion and the result is sub-pixel.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from mocap.config import ColorRange, MocapConfig
+
+
+def magenta_mask(bgr: np.ndarray, color: ColorRange) -> np.ndarray:
+    """uint8 mask (255 = magenta) of a BGR image, hue ranges wrapping through 180/0."""
+    hsv = cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV)
+    return _mask_from_hsv(hsv, color)
+
+
+def _mask_from_hsv(hsv: np.ndarray, color: ColorRange) -> np.ndarray:
+    mask = None
+    for lo, hi in color.hue_ranges:
+        part = cv2.inRange(hsv, (lo, color.sat_min, color.val_min), (hi, 255, 255))
+        mask = part if mask is None else cv2.bitwise_or(mask, part)
+    return mask
+
+
+def clean_mask(mask: np.ndarray, radius_px: int = 1) -> np.ndarray:
+    """Morphological opening then closing: removes specks and fills pinholes."""
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius_px + 1, 2 * radius_px + 1))
+    return cv2.morphologyEx(cv2.morphologyEx(mask, cv2.MORPH_OPEN, kernel), cv2.MORPH_CLOSE, kernel)
+
+
+def blobs(mask: np.ndarray, min_area_px: float, max_area_px: float) -> np.ndarray:
+    """Connected components within the area bounds: rows (x0, y0, w, h, area) of their boxes."""
+    n, _, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    stats = stats[1:n]
+    keep = (stats[:, cv2.CC_STAT_AREA] >= min_area_px) & (stats[:, cv2.CC_STAT_AREA] <= max_area_px)
+    return stats[keep]
+
+
+def refine(bgr: np.ndarray, box: tuple[int, int, int, int], config: MocapConfig) -> tuple[float, float, float] | None:
+    """Sub-pixel centroid (x, y) and area (px) of the marker in a full-resolution window, or None.
+
+    The window's largest magenta component must pass the area and
+    circularity filters (a strip or a sheet of pink does not).
+    """
+    x0, y0, w, h = box
+    height, width = bgr.shape[:2]
+    x0, y0 = max(0, x0), max(0, y0)
+    x1, y1 = min(width, x0 + w), min(height, y0 + h)
+    if x1 - x0 < 3 or y1 - y0 < 3:
+        return None
+    hsv = cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2HSV)
+    mask = clean_mask(_mask_from_hsv(hsv, config.color))
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    if n < 2:
+        return None
+    k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    area = float(stats[k, cv2.CC_STAT_AREA])
+    if not config.min_area_px <= area <= config.max_area_px:
+        return None
+    component = (labels == k).astype(np.uint8)
+    contours, _ = cv2.findContours(component, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    perimeter = cv2.arcLength(max(contours, key=cv2.contourArea), closed=True)
+    circularity = 4.0 * math.pi * area / (perimeter * perimeter) if perimeter > 0 else 0.0
+    if circularity < config.min_circularity:
+        return None
+    # Weight: saturation inside the component grown by one pixel (the rim).
+    grown = cv2.dilate(component, np.ones((3, 3), np.uint8))
+    weight = hsv[:, :, 1].astype(np.float32) * grown
+    m = cv2.moments(weight)
+    if m["m00"] <= 0:
+        return None
+    return x0 + m["m10"] / m["m00"], y0 + m["m01"] / m["m00"], area
+
+
+def locate(bgr: np.ndarray, config: MocapConfig) -> np.ndarray:
+    """Marker candidates in a BGR frame: rows (x_px, y_px, area_px), sub-pixel, full-resolution pixels."""
+    f = config.coarse_factor
+    small = bgr if f == 1 else cv2.resize(bgr, (bgr.shape[1] // f, bgr.shape[0] // f), interpolation=cv2.INTER_AREA)
+    coarse = clean_mask(magenta_mask(small, config.color), radius_px=0 if f > 1 else 1)
+    found = []
+    for x, y, w, h, _area in blobs(coarse, max(1.0, config.min_area_px / (f * f) / 2), config.max_area_px / (f * f)):
+        margin = 2 * f
+        refined = refine(bgr, (x * f - margin, y * f - margin, w * f + 2 * margin, h * f + 2 * margin), config)
+        if refined is not None:
+            found.append(refined)
+    return np.array(found, dtype=float).reshape(-1, 3)

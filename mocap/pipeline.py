@@ -1,0 +1,139 @@
+"""``analyze_video``: overhead video -> marker tracks -> calibrated displacement -> forward speed."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from mocap.analysis import (
+    SpeedFit,
+    centroid_track,
+    direction_segments,
+    fit_speed,
+    forward_axis,
+    scale_cm_per_px,
+    undistort,  # fmt: skip
+)
+from mocap.config import MocapConfig
+from mocap.detect import locate
+from mocap.link import Linker
+from mocap.video import frames, probe
+
+MARKER_NAMES = ("front_left", "front_right", "rear")
+
+
+@dataclass
+class MocapResult:
+    """What the tracker found.
+
+    ``status`` is ``ok``, ``no_markers`` or ``too_few_markers`` (then
+    ``message`` says what was seen). Arrays: ``t_s`` (n_frames,),
+    ``tracks_px`` and ``tracks_cm`` (n_frames, 3, 2) with NaN where a marker
+    was not seen (cm: image axes scaled, y up), ``displacement_cm``
+    (n_frames,) of the centroid along the forward axis.
+    """
+
+    path: str
+    status: str
+    message: str
+    frames: int
+    fps: float
+    duration_s: float
+    markers_found: int
+    max_detections: int
+    t_s: np.ndarray
+    tracks_px: np.ndarray
+    tracks_cm: np.ndarray | None = None
+    scale_cm_per_px: float | None = None
+    axis: np.ndarray | None = None
+    displacement_cm: np.ndarray | None = None
+    marker_displacement_cm: np.ndarray | None = None
+    speed: SpeedFit | None = None
+    segments: list[dict] = field(default_factory=list)
+    last_frame: np.ndarray | None = None
+
+    def summary(self) -> dict:
+        """JSON-ready summary (speeds in cm/min)."""
+        return {
+            "status": self.status,
+            "message": self.message,
+            "video": self.path,
+            "frames": self.frames,
+            "fps": self.fps,
+            "duration_s": self.duration_s,
+            "markers_found": self.markers_found,
+            "scale_cm_per_px": self.scale_cm_per_px,
+            "forward_axis": None if self.axis is None else [float(v) for v in self.axis],
+            "speed_cm_per_min": None if self.speed is None else self.speed.speed_cm_per_min,
+            "speed_stderr": None if self.speed is None else self.speed.stderr_cm_per_min,
+            "distance_cm": None if self.displacement_cm is None else _span(self.displacement_cm),
+            "segments": self.segments,
+            "marker_names": list(MARKER_NAMES),
+            "frames_with_all_markers": int(np.all(np.isfinite(self.tracks_px[:, :, 0]), axis=1).sum()),
+        }
+
+
+def _span(d: np.ndarray) -> float | None:
+    ok = d[np.isfinite(d)]
+    return float(ok[-1] - ok[0]) if ok.size else None
+
+
+def analyze_video(path: Path, config: MocapConfig | None = None,
+                  progress: Callable[[int, int], None] | None = None) -> MocapResult:  # fmt: skip
+    """Track the three magenta markers in ``path`` and measure the forward speed.
+
+    Raises MocapError for input that is not a usable video; a video in which
+    the markers cannot be found gives a result whose status says so.
+    """
+    config = config or MocapConfig.load()
+    info = probe(path)
+    linker = Linker(config.neutral_positions_cm, config.search_radius_px, config.memory_frames)
+    tracks, max_detections, last = [], 0, None
+    for k, frame in enumerate(frames(info.path)):
+        found = locate(frame, config)
+        max_detections = max(max_detections, len(found))
+        tracks.append(linker.link(found))
+        last = frame
+        if progress is not None and k % 30 == 0:
+            progress(k, info.frames)
+    n = len(tracks)
+    t_s = np.arange(n) / info.fps
+    tracks_px = np.array(tracks).reshape(n, config.n_markers, 2)
+    seen = np.isfinite(tracks_px[:, :, 0]).any(axis=0)
+    base = dict(path=str(path), frames=n, fps=info.fps, duration_s=n / info.fps, markers_found=int(seen.sum()),
+                max_detections=max_detections, t_s=t_s, tracks_px=tracks_px, last_frame=last)  # fmt: skip
+    if not linker.started:
+        if max_detections == 0:
+            return MocapResult(status="no_markers", message=f"no markers found in {n} frames", **base)
+        return MocapResult(status="too_few_markers", message=(
+            f"at most {max_detections} magenta marker(s) in one frame in {n} frames; the three markers must be "
+            "seen together at least once to be identified"), **base)  # fmt: skip
+    if config.camera_matrix is not None:
+        tracks_px = undistort(tracks_px, config.camera_matrix, config.distortion or np.zeros(5))
+        base["tracks_px"] = tracks_px
+    scale = scale_cm_per_px(tracks_px, config.neutral_positions_cm)
+    tracks_cm = tracks_px * scale * np.array([1.0, -1.0])
+    axis_px = forward_axis(tracks_px) if config.forward_axis is None else np.array(config.forward_axis, float)
+    axis_px = axis_px / np.linalg.norm(axis_px)
+    axis_cm = axis_px * np.array([1.0, -1.0])
+    centroid = centroid_track(tracks_cm)
+    displacement = (centroid - centroid[np.isfinite(centroid[:, 0])][0]) @ axis_cm
+    per_marker = (tracks_cm - np.nanmean(tracks_cm[:10], axis=0)) @ axis_cm
+    speed = fit_speed(t_s, displacement)
+    segments = []
+    for start, end in direction_segments(t_s, displacement, config.min_segment_s):
+        margin = min(1.0, 0.1 * (end - start))
+        inside = (t_s >= start + margin) & (t_s <= end - margin)
+        fit = fit_speed(t_s[inside], displacement[inside])
+        if fit is None:
+            continue
+        segments.append({"start_s": start, "end_s": end, "direction": "forward" if fit.speed_cm_per_min >= 0
+                         else "backward", "speed_cm_per_min": fit.speed_cm_per_min,
+                         "speed_stderr": fit.stderr_cm_per_min})  # fmt: skip
+    message = f"tracked {int(seen.sum())} markers over {n} frames"
+    return MocapResult(status="ok", message=message, tracks_cm=tracks_cm, scale_cm_per_px=scale, axis=axis_px,
+                       displacement_cm=displacement, marker_displacement_cm=per_marker, speed=speed,
+                       segments=segments, **base)  # fmt: skip

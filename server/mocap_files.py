@@ -1,0 +1,73 @@
+"""Files of a motion-capture run: tracks.csv, summary.json, traces.png, displacement.png.
+
+Written into a hidden sibling folder and moved into place when complete.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from importlib.metadata import version
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pandas as pd
+
+from mocap.pipeline import MARKER_NAMES, MocapResult
+from server import figures
+
+TRACE_COLORS_BGR = ((255, 160, 0), (0, 200, 255), (80, 220, 80))
+
+
+def tracks_frame(result: MocapResult) -> pd.DataFrame:
+    """One row per frame and marker seen: frame, t_s, marker, x_px, y_px, x_cm, y_cm."""
+    n, m = result.tracks_px.shape[:2]
+    frame = np.repeat(np.arange(n), m)
+    marker = np.tile(np.arange(m), n)
+    px = result.tracks_px.reshape(-1, 2)
+    cm = result.tracks_cm.reshape(-1, 2) if result.tracks_cm is not None else np.full_like(px, np.nan)
+    table = pd.DataFrame({"frame": frame, "t_s": result.t_s[frame], "marker": marker, "x_px": px[:, 0],
+                          "y_px": px[:, 1], "x_cm": cm[:, 0], "y_cm": cm[:, 1]})  # fmt: skip
+    return table[np.isfinite(table["x_px"])]
+
+
+def traces_image(result: MocapResult) -> np.ndarray:
+    """The last frame with every marker's track drawn over it (SPEC figure 'overhead motion capture')."""
+    image = result.last_frame.copy() if result.last_frame is not None else np.zeros((480, 640, 3), np.uint8)
+    for m in range(result.tracks_px.shape[1]):
+        track = result.tracks_px[:, m]
+        track = track[np.isfinite(track[:, 0])]
+        if len(track) > 1:
+            cv2.polylines(image, [np.round(track * 16).astype(np.int32)], False, TRACE_COLORS_BGR[m % 3], 1,
+                          cv2.LINE_AA, 4)  # fmt: skip
+            x, y = track[-1]
+            cv2.putText(image, MARKER_NAMES[m] if m < len(MARKER_NAMES) else str(m), (int(x) + 14, int(y) - 14),
+                        cv2.FONT_HERSHEY_SIMPLEX, 0.6, TRACE_COLORS_BGR[m % 3], 2, cv2.LINE_AA)  # fmt: skip
+    speed = result.speed.speed_cm_per_min if result.speed is not None else None
+    label = f"{result.message}" + ("" if speed is None else f"; forward speed {speed:.2f} cm/min")
+    cv2.putText(image, label, (16, 32), cv2.FONT_HERSHEY_SIMPLEX, 0.8, (255, 255, 255), 2, cv2.LINE_AA)
+    return image
+
+
+def write_mocap(result: MocapResult, out_dir: Path, settings: dict) -> dict:
+    """Write the outputs atomically into ``out_dir``; returns the summary."""
+    out_dir = Path(out_dir)
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
+    try:
+        tracks_frame(result).to_csv(tmp / "tracks.csv", index=False, float_format="%.4f")
+        info = result.summary() | {"settings": settings, "cpgbot_version": version("cpgbot")}
+        (tmp / "summary.json").write_text(json.dumps(info, indent=2) + "\n")
+        cv2.imwrite(str(tmp / "traces.png"), traces_image(result))
+        figures.displacement(result, tmp / "displacement.png")
+        if not out_dir.exists():
+            tmp.rename(out_dir)
+        else:
+            for item in tmp.iterdir():
+                os.replace(item, out_dir / item.name)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return info

@@ -1,0 +1,135 @@
+"""Motion capture on rendered videos: accuracy against ground truth, robustness, bad input."""
+
+import numpy as np
+import pytest
+
+from mocap.analysis import fit_speed
+from mocap.config import MocapConfig, MocapError
+from mocap.pipeline import analyze_video
+
+REAL_VIDEO = "../shared/data/real/ball.mp4"
+
+
+def rms_error_px(result, rendered):
+    seen = rendered.visible & np.isfinite(result.tracks_px[:, :, 0])
+    err = np.linalg.norm(result.tracks_px - rendered.px, axis=2)[seen]
+    return float(np.sqrt(np.mean(err**2))), seen.sum() / rendered.visible.sum()
+
+
+def true_speed(rendered, start_s=None, end_s=None):
+    t = rendered.t_s
+    inside = np.ones_like(t, bool) if start_s is None else (t >= start_s) & (t <= end_s)
+    return fit_speed(t[inside], rendered.forward_cm[inside]).speed_cm_per_min
+
+
+@pytest.fixture(scope="module")
+def plain(render):
+    rendered = render("plain")
+    return rendered, analyze_video(rendered.video)
+
+
+def test_centroids_within_half_a_pixel(plain):
+    rendered, result = plain
+    rms, coverage = rms_error_px(result, rendered)
+    assert result.status == "ok" and result.markers_found == 3
+    assert coverage > 0.99 and rms < 0.5
+
+
+def test_speed_within_two_percent(plain):
+    rendered, result = plain
+    truth = true_speed(rendered)
+    assert 1.5 < truth < 6.0
+    assert result.speed.speed_cm_per_min == pytest.approx(truth, rel=0.02)
+    assert 0 < result.speed.stderr_cm_per_min < 0.05 * truth
+    assert result.scale_cm_per_px == pytest.approx(1 / 30.0, rel=0.01)
+    assert len(result.segments) == 1 and result.segments[0]["direction"] == "forward"
+
+
+def test_ten_percent_of_frames_dropped(render):
+    rendered = render("dropped", drop_fraction=0.10, seed=5)
+    result = analyze_video(rendered.video)
+    assert result.speed.speed_cm_per_min == pytest.approx(true_speed(rendered), rel=0.03)
+    rms, _ = rms_error_px(result, rendered)
+    assert rms < 0.5
+
+
+def test_marker_hidden_for_one_second_keeps_its_identity(render):
+    rendered = render("hidden", hide_marker=0, hide_from_s=20.0, hide_for_s=1.0)
+    result = analyze_video(rendered.video)
+    assert result.speed.speed_cm_per_min == pytest.approx(true_speed(rendered), rel=0.03)
+    hidden = (rendered.t_s >= 20.0) & (rendered.t_s < 21.0)
+    assert np.isnan(result.tracks_px[hidden, 0, 0]).mean() > 0.9
+    after = rendered.t_s > 21.5
+    err = np.linalg.norm(result.tracks_px[after] - rendered.px[after], axis=2)
+    assert np.nanmax(err) < 1.5  # every marker still carries its own name
+
+
+def test_reversal_gives_two_segments_of_opposite_sign(render):
+    rendered = render("reversal", reverse_at_s=30.0)
+    result = analyze_video(rendered.video)
+    forward, backward = result.segments
+    assert forward["direction"] == "forward" and backward["direction"] == "backward"
+    assert 25.0 < forward["end_s"] < 40.0
+    for seg in (forward, backward):
+        margin = min(1.0, 0.1 * (seg["end_s"] - seg["start_s"]))
+        truth = true_speed(rendered, seg["start_s"] + margin, seg["end_s"] - margin)
+        assert seg["speed_cm_per_min"] == pytest.approx(truth, rel=0.05)
+
+
+def test_real_video_without_magenta_says_no_markers():
+    result = analyze_video(REAL_VIDEO)
+    assert result.status == "no_markers" and result.markers_found == 0
+    assert result.message == "no markers found in 60 frames"
+    assert result.summary()["speed_cm_per_min"] is None
+
+
+def test_only_two_markers_visible_is_reported(tmp_path):
+    from mocap.render import RenderSettings, render_video
+
+    t_s = np.arange(30) / 30.0
+    markers = np.tile(np.array([[9.0, 3.0], [9.0, -3.0], [0.0, 0.0]]), (30, 1, 1))
+    render_video(markers, t_s, tmp_path / "two.mp4", tmp_path / "two.csv",
+                 RenderSettings(hide_marker=2, hide_from_s=0.0, hide_for_s=10.0))  # fmt: skip
+    result = analyze_video(tmp_path / "two.mp4")
+    assert result.status == "too_few_markers"
+    assert "at most 2 magenta marker(s)" in result.message
+
+
+def written(path, data):
+    path.write_bytes(data)
+    return path
+
+
+@pytest.mark.parametrize(
+    ("make", "message"),
+    [
+        (lambda p: p / "missing.mp4", "no such file"),
+        (lambda p: p, "not a file"),
+        (lambda p: written(p / "empty.mp4", b""), "the file is empty"),
+        (lambda p: written(p / "noise.mp4", np.random.default_rng(0).bytes(50_000)), "not a video"),
+    ],
+)  # fmt: skip
+def test_bad_files_give_clear_errors(tmp_path, make, message):
+    with pytest.raises(MocapError, match=message):
+        analyze_video(make(tmp_path))
+
+
+def test_truncated_video_gives_a_clear_error(plain, tmp_path):
+    rendered, _ = plain
+    data = rendered.video.read_bytes()
+    cut = tmp_path / "cut.mp4"
+    cut.write_bytes(data[: len(data) // 2])
+    with pytest.raises(MocapError, match="not a video|no decodable frame"):
+        analyze_video(cut)
+
+
+def test_config_rejects_unknown_keys_and_bad_values(tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text("[color]\nhue_minimum = 3\n")
+    with pytest.raises(MocapError, match="unknown key 'hue_minimum' in \\[color\\]"):
+        MocapConfig.load(path)
+    path.write_text("[markers]\nneutral_positions_cm = [[0, 0], [1, 1]]\n")
+    with pytest.raises(MocapError, match="three \\[x, y\\] pairs"):
+        MocapConfig.load(path)
+    path.write_text("[color]\nhue_min = 165\nhue_max = 8\n")
+    assert MocapConfig.load(path).color.hue_ranges == [(165, 179), (0, 8)]
