@@ -31,8 +31,14 @@ lint: $(VENV)/.installed-test
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 
-bench: $(VENV)/.installed
+$(VENV)/.installed-bench: pyproject.toml | $(BIN)/python
+	$(BIN)/python -m pip install --quiet -e ".[bench]"
+	touch $@ $(VENV)/.installed
+
+bench: $(VENV)/.installed-bench
 	$(BIN)/python benchmarks/kernel.py
+	$(BIN)/python benchmarks/realtime.py
+	$(BIN)/python benchmarks/mocap.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache

@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 from scipy.stats import theilslopes
 
-MAX_FIT_POINTS = 1500
+MAX_FIT_POINTS = 600
 
 
 def undistort(tracks_px: np.ndarray, camera_matrix: np.ndarray, distortion: np.ndarray) -> np.ndarray:

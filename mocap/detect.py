@@ -38,11 +38,19 @@ def clean_mask(mask: np.ndarray, radius_px: int = 1) -> np.ndarray:
 
 
 def blobs(mask: np.ndarray, min_area_px: float, max_area_px: float) -> np.ndarray:
-    """Connected components within the area bounds: rows (x0, y0, w, h, area) of their boxes."""
-    n, _, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
-    stats = stats[1:n]
-    keep = (stats[:, cv2.CC_STAT_AREA] >= min_area_px) & (stats[:, cv2.CC_STAT_AREA] <= max_area_px)
-    return stats[keep]
+    """Blobs (outer contours) within the area bounds: rows (x0, y0, w, h, area) of their boxes.
+
+    Contours rather than connected-component labelling: several times faster
+    on a coarse mask with a handful of blobs.
+    """
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    rows = []
+    for contour in contours:
+        x, y, w, h = cv2.boundingRect(contour)
+        area = max(cv2.contourArea(contour), 1.0) if len(contour) > 2 else float(len(contour))
+        if min_area_px <= area <= max_area_px:
+            rows.append((x, y, w, h, area))
+    return np.array(rows, dtype=np.int64).reshape(-1, 5)
 
 
 def refine(bgr: np.ndarray, box: tuple[int, int, int, int], config: MocapConfig) -> tuple[float, float, float] | None:
@@ -59,16 +67,20 @@ def refine(bgr: np.ndarray, box: tuple[int, int, int, int], config: MocapConfig)
         return None
     hsv = cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2HSV)
     mask = clean_mask(_mask_from_hsv(hsv, config.color))
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
-    if n < 2:
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not contours:
         return None
-    k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-    area = float(stats[k, cv2.CC_STAT_AREA])
+    contour = max(contours, key=cv2.contourArea)
+    bx, by, bw, bh = cv2.boundingRect(contour)
+    if (bx == 0 and x0 > 0) or (by == 0 and y0 > 0) or (bx + bw == x1 - x0 and x1 < width) or (
+            by + bh == y1 - y0 and y1 < height):  # fmt: skip
+        return None  # cut by the window: its centroid would be biased
+    component = np.zeros_like(mask)
+    cv2.drawContours(component, [contour], 0, 1, thickness=-1)
+    area = float(cv2.countNonZero(component))
     if not config.min_area_px <= area <= config.max_area_px:
         return None
-    component = (labels == k).astype(np.uint8)
-    contours, _ = cv2.findContours(component, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    perimeter = cv2.arcLength(max(contours, key=cv2.contourArea), closed=True)
+    perimeter = cv2.arcLength(contour, closed=True)
     circularity = 4.0 * math.pi * area / (perimeter * perimeter) if perimeter > 0 else 0.0
     if circularity < config.min_circularity:
         return None
@@ -81,10 +93,27 @@ def refine(bgr: np.ndarray, box: tuple[int, int, int, int], config: MocapConfig)
     return x0 + m["m10"] / m["m00"], y0 + m["m01"] / m["m00"], area
 
 
+def locate_near(bgr: np.ndarray, expected: np.ndarray, config: MocapConfig) -> np.ndarray:
+    """Refine only in windows around expected markers: rows (x_px, y_px, area_px) of those found.
+
+    ``expected`` rows are (x_px, y_px, area_px) of each marker's predicted
+    position and last area; the window spans the marker and a few pixels of
+    motion (a marker cut by its window is not returned, so the caller falls
+    back to ``locate``).
+    """
+    found = []
+    for x, y, area in expected:
+        half = 1.3 * math.sqrt(area / math.pi) + 8.0
+        refined = refine(bgr, (int(x - half), int(y - half), int(2 * half) + 1, int(2 * half) + 1), config)
+        if refined is not None:
+            found.append(refined)
+    return np.array(found, dtype=float).reshape(-1, 3)
+
+
 def locate(bgr: np.ndarray, config: MocapConfig) -> np.ndarray:
     """Marker candidates in a BGR frame: rows (x_px, y_px, area_px), sub-pixel, full-resolution pixels."""
     f = config.coarse_factor
-    small = bgr if f == 1 else cv2.resize(bgr, (bgr.shape[1] // f, bgr.shape[0] // f), interpolation=cv2.INTER_AREA)
+    small = bgr if f == 1 else cv2.resize(bgr, (bgr.shape[1] // f, bgr.shape[0] // f), interpolation=cv2.INTER_NEAREST)
     coarse = clean_mask(magenta_mask(small, config.color), radius_px=0 if f > 1 else 1)
     found = []
     for x, y, w, h, _area in blobs(coarse, max(1.0, config.min_area_px / (f * f) / 2), config.max_area_px / (f * f)):

@@ -65,11 +65,25 @@ class Linker:
         self.position = np.full((self.n, 2), UNSEEN)
         self.velocity = np.zeros((self.n, 2))
         self.missed = np.zeros(self.n, dtype=int)
+        self.area = np.zeros(self.n)
         self.started = False
 
+    def expected(self) -> np.ndarray | None:
+        """Where every marker should be next (x, y) with its last area, shape (n, 3); None unless all are tracked."""
+        if not self.started or self.missed.any():
+            return None
+        return np.column_stack([self.position + self.velocity, self.area])
+
     def link(self, detections: np.ndarray) -> np.ndarray:
-        """Positions (n, 2) of each marker in this frame (NaN where not seen), from detections (k, 2+)."""
-        xy = np.asarray(detections, dtype=float)[:, :2]
+        """Positions (n, 2) of each marker in this frame (NaN where not seen), from detections (k, 2 or 3).
+
+        A third column (area, px) is remembered for ``expected``.
+        """
+        detections = np.asarray(detections, dtype=float)
+        if detections.ndim != 2:
+            detections = detections.reshape(0, 3)
+        self._areas = detections[:, 2] if detections.shape[1] > 2 else np.zeros(len(detections))
+        xy = detections[:, :2]
         out = np.full((self.n, 2), UNSEEN)
         if not self.started:
             self._try_start(xy, out)
@@ -86,6 +100,7 @@ class Linker:
             for r, c in zip(rows, cols, strict=True):
                 if cost[r, c] < 1e6:
                     self._update(tracks[r], xy[c], out)
+                    self.area[tracks[r]] = self._areas[c]
                     used[c] = True
         lost = [m for m in range(self.n) if np.isnan(out[m, 0])]
         if lost and len(lost) < self.n and (~used).any():
@@ -116,6 +131,7 @@ class Linker:
         self.started = True
         for m, k in enumerate(best):
             self._update(m, xy[k], out)
+            self.area[m] = self._areas[k]
 
     def _reacquire(self, lost: list[int], free: np.ndarray, out: np.ndarray) -> None:
         seen = [m for m in range(self.n) if not np.isnan(out[m, 0])]

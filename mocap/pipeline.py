@@ -18,7 +18,7 @@ from mocap.analysis import (
     undistort,  # fmt: skip
 )
 from mocap.config import MocapConfig
-from mocap.detect import locate
+from mocap.detect import locate, locate_near
 from mocap.link import Linker
 from mocap.video import frames, probe
 
@@ -93,7 +93,12 @@ def analyze_video(path: Path, config: MocapConfig | None = None,
     linker = Linker(config.neutral_positions_cm, config.search_radius_px, config.memory_frames)
     tracks, max_detections, last = [], 0, None
     for k, frame in enumerate(frames(info.path)):
-        found = locate(frame, config)
+        # While every marker is tracked, look only around where each should be;
+        # search the whole frame again as soon as one goes missing.
+        expected = linker.expected()
+        found = None if expected is None else locate_near(frame, expected, config)
+        if found is None or len(found) < config.n_markers:
+            found = locate(frame, config)
         max_detections = max(max_detections, len(found))
         tracks.append(linker.link(found))
         last = frame

@@ -57,13 +57,16 @@ def probe(path: Path) -> VideoInfo:
     return VideoInfo(path, max(frames, 1), float(fps), frame.shape[1], frame.shape[0])
 
 
-def frames(path: Path, prefetch: int = 8) -> Iterator[np.ndarray]:
+def frames(path: Path, prefetch: int = 16) -> Iterator[np.ndarray]:
     """BGR frames of a video in order; decoding runs ahead in a thread."""
     buffer: queue.Queue = queue.Queue(maxsize=prefetch)
     stop = threading.Event()
 
     def decode() -> None:
-        cap = cv2.VideoCapture(str(path))
+        # One decoder thread: the tracker works on the other core meanwhile.
+        cap = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG, [cv2.CAP_PROP_N_THREADS, 1])
+        if not cap.isOpened():
+            cap = cv2.VideoCapture(str(path))
         try:
             while not stop.is_set():
                 ok, frame = cap.read()

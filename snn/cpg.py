@@ -107,6 +107,7 @@ class CpgController:
         self._kick_steps = max(1, round(KICK_DURATION_MS / dt_ms))
         self._i_ext = np.zeros(net.n_cells)
         self._work = np.empty((kernels.N_WORK, net.n_cells))
+        kernels.prepare_work(self.sim._params, self._work)
         self._frac = np.zeros(net.n_cells)
         self.efforts = np.zeros(4)
         self.active_module: str | None = None

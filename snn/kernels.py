@@ -10,7 +10,8 @@ state. This keeps spike phases accurate to well under a step.
 
 Shapes: ``n`` cells, ``nnz`` synapses in the CSR form of ``G`` (``indptr``,
 ``indices``, ``gdata`` in nS), ``params`` of shape (n, N_PARAMS) with columns
-in ``snn.cells.PARAM_NAMES`` order; ``work`` is scratch of shape (6, n).
+in ``snn.cells.PARAM_NAMES`` order; ``work`` (N_WORK, n) is scratch whose
+rows 6 and 7 hold 1/C and 1/tau (``prepare_work``).
 """
 
 from __future__ import annotations
@@ -20,79 +21,89 @@ from numba import njit, prange
 
 # Column numbers of the parameter array (snn.cells.PARAM_NAMES).
 _A, _B, _C, _D, _CAP, _K, _VR, _VT, _VP, _VN, _TAU = range(11)
-N_WORK = 6
+N_WORK = 8
 
 
 @njit(cache=True)
-def synaptic_drive(indptr, indices, gdata, params, x, gx, gxv):
-    """Summed synaptic conductance ``gx`` (nS) and ``gxv`` = sum g x Vn_pre (nS mV) per cell."""
+def prepare_work(params, work):
+    """Fill rows 6 and 7 of ``work`` with 1/C (1/pF) and 1/tau (1/ms): divisions dominate a step otherwise."""
+    for i in range(params.shape[0]):
+        work[6, i] = 1.0 / params[i, _CAP]
+        work[7, i] = 1.0 / params[i, _TAU]
+
+
+@njit(cache=True, inline="always")
+def synaptic_drive(indptr, indices, gdata, params, x, work, row_x):
+    """Into work[0] the summed synaptic conductance (nS) and into work[1] sum g x Vn_pre (nS mV) per cell.
+
+    ``x`` is read from ``work[row_x]`` when ``row_x >= 0``, else from the ``x`` array.
+    """
     n = indptr.shape[0] - 1
     for i in range(n):
         s = 0.0
         sv = 0.0
         for p in range(indptr[i], indptr[i + 1]):
             j = indices[p]
-            g = gdata[p] * x[j]
+            g = gdata[p] * (work[row_x, j] if row_x >= 0 else x[j])
             s += g
             sv += g * params[j, _VN]
-        gx[i] = s
-        gxv[i] = sv
+        work[0, i] = s
+        work[1, i] = sv
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def advance(v, u, x, y, params, indptr, indices, gdata, i_ext, dt, work, spiked, spike_frac):
     """Advance the state (v mV, u pA, x, y) by one step of ``dt`` ms in place.
 
-    ``i_ext`` (pA, shape (n,)) is held constant over the step. On return
+    ``i_ext`` (pA, shape (n,)) is held constant over the step; ``work`` must
+    have been filled by ``prepare_work`` for these ``params``. On return
     ``spiked[i]`` says whether cell i spiked during the step and
     ``spike_frac[i]`` at which fraction of the step. Returns the spike count.
     """
+    # Rows of work, indexed in place (row views would cost reference counting every step):
+    # 0 gx, 1 gxv, 2 v_half, 3 u_half, 4 x_half, 5 y_half, and from prepare_work 6 = 1/C, 7 = 1/tau.
     n = v.shape[0]
-    gx = work[0]
-    gxv = work[1]
-    vh = work[2]
-    uh = work[3]
-    xh = work[4]
-    yh = work[5]
     half = 0.5 * dt
-    synaptic_drive(indptr, indices, gdata, params, x, gx, gxv)
+    synaptic_drive(indptr, indices, gdata, params, x, work, -1)
     for i in range(n):
         a = params[i, _A]
         b = params[i, _B]
-        cap = params[i, _CAP]
+        inv_cap = work[6, i]
         k = params[i, _K]
         vr = params[i, _VR]
         vt = params[i, _VT]
-        tau = params[i, _TAU]
+        inv_tau = work[7, i]
         vi = v[i]
         ui = u[i]
-        current = gxv[i] - vi * gx[i] + i_ext[i]
-        vh[i] = vi + half * (k * (vi - vr) * (vi - vt) - ui + current) / cap
-        uh[i] = ui + half * a * (b * (vi - vr) - ui)
-        xh[i] = x[i] + half * y[i] / tau
-        yh[i] = y[i] - half * (2.0 * y[i] + x[i]) / tau
-    synaptic_drive(indptr, indices, gdata, params, xh, gx, gxv)
+        current = work[1, i] - vi * work[0, i] + i_ext[i]
+        work[2, i] = vi + half * (k * (vi - vr) * (vi - vt) - ui + current) * inv_cap
+        work[3, i] = ui + half * a * (b * (vi - vr) - ui)
+        work[4, i] = x[i] + half * y[i] * inv_tau
+        work[5, i] = y[i] - half * (2.0 * y[i] + x[i]) * inv_tau
+    synaptic_drive(indptr, indices, gdata, params, x, work, 4)
     n_spikes = 0
     for i in range(n):
         a = params[i, _A]
         b = params[i, _B]
-        cap = params[i, _CAP]
+        inv_cap = work[6, i]
         k = params[i, _K]
         vr = params[i, _VR]
         vt = params[i, _VT]
         vp = params[i, _VP]
-        tau = params[i, _TAU]
-        vm = vh[i]
-        um = uh[i]
-        current = gxv[i] - vm * gx[i] + i_ext[i]
+        inv_tau = work[7, i]
+        vm = work[2, i]
+        um = work[3, i]
+        gx = work[0, i]
+        gxv = work[1, i]
+        current = gxv - vm * gx + i_ext[i]
         v0 = v[i]
         u0 = u[i]
         x0 = x[i]
         y0 = y[i]
-        v1 = v0 + dt * (k * (vm - vr) * (vm - vt) - um + current) / cap
+        v1 = v0 + dt * (k * (vm - vr) * (vm - vt) - um + current) * inv_cap
         u1 = u0 + dt * a * (b * (vm - vr) - um)
-        x1 = x0 + dt * yh[i] / tau
-        y1 = y0 - dt * (2.0 * yh[i] + xh[i]) / tau
+        x1 = x0 + dt * work[5, i] * inv_tau
+        y1 = y0 - dt * (2.0 * work[5, i] + work[4, i]) * inv_tau
         if v1 >= vp:
             theta = (vp - v0) / (v1 - v0)
             if theta < 0.0:
@@ -106,16 +117,16 @@ def advance(v, u, x, y, params, indptr, indices, gdata, i_ext, dt, work, spiked,
             # synaptic conductance frozen at its midpoint value.
             rest = (1.0 - theta) * dt
             hr = 0.5 * rest
-            cur = gxv[i] - vs * gx[i] + i_ext[i]
-            vq = vs + hr * (k * (vs - vr) * (vs - vt) - us + cur) / cap
+            cur = gxv - vs * gx + i_ext[i]
+            vq = vs + hr * (k * (vs - vr) * (vs - vt) - us + cur) * inv_cap
             uq = us + hr * a * (b * (vs - vr) - us)
-            xq = xs + hr * ys / tau
-            yq = ys - hr * (2.0 * ys + xs) / tau
-            cur = gxv[i] - vq * gx[i] + i_ext[i]
-            v1 = vs + rest * (k * (vq - vr) * (vq - vt) - uq + cur) / cap
+            xq = xs + hr * ys * inv_tau
+            yq = ys - hr * (2.0 * ys + xs) * inv_tau
+            cur = gxv - vq * gx + i_ext[i]
+            v1 = vs + rest * (k * (vq - vr) * (vq - vt) - uq + cur) * inv_cap
             u1 = us + rest * a * (b * (vq - vr) - uq)
-            x1 = xs + rest * yq / tau
-            y1 = ys - rest * (2.0 * yq + xq) / tau
+            x1 = xs + rest * yq * inv_tau
+            y1 = ys - rest * (2.0 * yq + xq) * inv_tau
             spiked[i] = True
             spike_frac[i] = theta
             n_spikes += 1
@@ -129,7 +140,7 @@ def advance(v, u, x, y, params, indptr, indices, gdata, i_ext, dt, work, spiked,
     return n_spikes
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _external_current(step, bias, pulse_cell, pulse_start, pulse_stop, pulse_amp, out):
     for i in range(out.shape[0]):
         out[i] = bias[i]
@@ -153,7 +164,8 @@ def run(v, u, x, y, params, indptr, indices, gdata, bias, pulse_cell, pulse_star
     a number above the capacity means the buffers overflowed.
     """
     n = v.shape[0]
-    work = np.empty((6, n))
+    work = np.empty((N_WORK, n))
+    prepare_work(params, work)
     i_ext = np.empty(n)
     spiked = np.zeros(n, dtype=np.bool_)
     frac = np.zeros(n)
@@ -184,8 +196,9 @@ def step_batch(V, U, X, Y, params, indptr, indices, gdata, i_ext, dt, work, spik
     """One step for ``m`` independent copies of one topology, in parallel.
 
     Shapes: V, U, X, Y, i_ext, spiked, spike_frac (m, n); params (m, n,
-    N_PARAMS); gdata (m, nnz) sharing ``indptr``/``indices``; work (m, 6, n).
-    Each copy is computed exactly as ``advance`` computes it alone.
+    N_PARAMS); gdata (m, nnz) sharing ``indptr``/``indices``; work (m, N_WORK, n).
+    Each copy is computed exactly as ``advance`` computes it alone; each
+    ``work[c]`` must have been filled by ``prepare_work`` for ``params[c]``.
     """
     for c in prange(V.shape[0]):
         advance(V[c], U[c], X[c], Y[c], params[c], indptr, indices, gdata[c], i_ext[c], dt, work[c],

@@ -96,6 +96,7 @@ class Simulator:
         self._indptr, self._indices, self._gdata = network.csr
         n = network.n_cells
         self._work = np.empty((kernels.N_WORK, n))
+        kernels.prepare_work(self._params, self._work)
         self.spiked = np.zeros(n, dtype=np.bool_)
         self.spike_frac = np.zeros(n)
         self._zero = np.zeros(n)
