@@ -5,7 +5,8 @@ JSON description of a cpgbot network (cell parameters, synapses, a kick)
 from the file named by argv[1], simulates it with the same equations
 (Izhikevich cell, alpha synapse, conductance-based summed current) by the
 midpoint method in runtime mode with the cython target, and prints one JSON
-line: wall time per step and spike counts per cell.
+line: the best wall time per step over a few runs, and the spike counts per
+cell of the kick plus the first run (the same protocol as cpgbot's).
 """
 
 import json
@@ -92,10 +93,14 @@ def main():
     group.I_ext[kick_cell] = 0 * pA
     net.run(100 * ms)  # warm-up: compiles and caches the cython code
     steps = int(round(spec["duration_ms"] / spec["dt_ms"]))
-    t0 = time.perf_counter()
-    net.run(spec["duration_ms"] * ms)
-    wall = time.perf_counter() - t0
-    counts = np.bincount(np.asarray(monitor.i), minlength=len(spec["params"]["a"]))
+    walls = []
+    for _ in range(spec.get("repeats", 3)):  # best of several, as for cpgbot: this machine is noisy
+        t0 = time.perf_counter()
+        net.run(spec["duration_ms"] * ms)
+        walls.append(time.perf_counter() - t0)
+        if len(walls) == 1:
+            counts = np.bincount(np.asarray(monitor.i), minlength=len(spec["params"]["a"]))
+    wall = min(walls)
     print(json.dumps({"us_per_step": wall / steps * 1e6, "steps": steps, "spike_counts": counts.tolist(),
                       "t_end_ms": float(net.t / ms)}))  # fmt: skip
 

@@ -50,7 +50,7 @@ def update_activity(spiked, e2_cells, last_e2, t_ms, window_ms, active):
 
 
 @njit(cache=True)
-def closed_loop_step(z, v, u, x, y, params, indptr, indices, gdata, dt, work, spiked, frac, i_ext,
+def closed_loop_step(z, v, u, x, y, params, colptr, rows, gdata, dt, work, spiked, frac, i_ext,
                      feedback_on, gate_on, k_p, targets, ext, flex, extensors, flexors, vr_ext, vr_flex,
                      full_scale, cell_module, kick_left, kick_pA, hold_until, e2_cells, last_e2, window_ms,
                      active, t_end_ms, efforts):  # fmt: skip
@@ -69,7 +69,7 @@ def closed_loop_step(z, v, u, x, y, params, indptr, indices, gdata, dt, work, sp
         if kick_left[i] > 0:
             i_ext[i] += kick_pA
             kick_left[i] -= 1
-    kernels.advance(v, u, x, y, params, indptr, indices, gdata, i_ext, dt, work, spiked, frac)
+    kernels.advance(v, u, x, y, params, colptr, rows, gdata, i_ext, dt, work, spiked, frac)
     newest = update_activity(spiked, e2_cells, last_e2, t_end_ms, window_ms, active)
     efforts_kernel(v, extensors, flexors, vr_ext, vr_flex, full_scale, efforts)
     return newest
@@ -172,9 +172,9 @@ class CpgController:
         """One step: feedback from extensions ``z`` (4,), pending stimuli, network, efforts (4,)."""
         sim = self.sim
         v, u, x, y = sim.state
-        indptr, indices, gdata = sim._indptr, sim._indices, sim._gdata
+        colptr, rows, gdata = sim._colptr, sim._rows, sim._gdata
         newest = closed_loop_step(
-            np.asarray(z, dtype=np.float64), v, u, x, y, sim._params, indptr, indices, gdata, sim.dt_ms, self._work,
+            np.asarray(z, dtype=np.float64), v, u, x, y, sim._params, colptr, rows, gdata, sim.dt_ms, self._work,
             sim.spiked, self._frac, self._i_ext, self.feedback, self.gate_active, self.law.k_p_pA,
             *self.law.kernel_args(), self.law.effort_full_scale_mV, self._cell_module, self._kick_left,
             KICK_AMPLITUDE_PA, self._hold_until, self._e2, self._last_e2, ACTIVE_WINDOW_MS, self.active,

@@ -8,8 +8,8 @@ end of a step; its time inside the step is found by linear interpolation, the
 reset is applied there and the rest of the step is integrated from the reset
 state. This keeps spike phases accurate to well under a step.
 
-Shapes: ``n`` cells, ``nnz`` synapses in the CSR form of ``G`` (``indptr``,
-``indices``, ``gdata`` in nS), ``params`` of shape (n, N_PARAMS) with columns
+Shapes: ``n`` cells, ``nnz`` synapses in the compressed-column form of ``G``
+(``colptr``, ``rows``, ``gdata`` in nS: ``Network.csc``), ``params`` of shape (n, N_PARAMS) with columns
 in ``snn.cells.PARAM_NAMES`` order; ``work`` (N_WORK, n) is scratch whose
 rows 6 and 7 hold 1/C and 1/tau (``prepare_work``).
 """
@@ -33,26 +33,32 @@ def prepare_work(params, work):
 
 
 @njit(cache=True, inline="always")
-def synaptic_drive(indptr, indices, gdata, params, x, work, row_x):
+def synaptic_drive(colptr, rows, gdata, params, x, work, row_x):
     """Into work[0] the summed synaptic conductance (nS) and into work[1] sum g x Vn_pre (nS mV) per cell.
 
-    ``x`` is read from ``work[row_x]`` when ``row_x >= 0``, else from the ``x`` array.
+    ``G`` comes by presynaptic column (CSC: ``colptr``, ``rows``, ``gdata``), so
+    a silent cell (x exactly 0) costs one test however many synapses it makes.
+    Each cell's inputs are summed in increasing presynaptic order. ``x`` is
+    read from ``work[row_x]`` when ``row_x >= 0``, else from the ``x`` array.
     """
-    n = indptr.shape[0] - 1
+    n = colptr.shape[0] - 1
     for i in range(n):
-        s = 0.0
-        sv = 0.0
-        for p in range(indptr[i], indptr[i + 1]):
-            j = indices[p]
-            g = gdata[p] * (work[row_x, j] if row_x >= 0 else x[j])
-            s += g
-            sv += g * params[j, _VN]
-        work[0, i] = s
-        work[1, i] = sv
+        work[0, i] = 0.0
+        work[1, i] = 0.0
+    for j in range(n):
+        xj = work[row_x, j] if row_x >= 0 else x[j]
+        if xj == 0.0:
+            continue
+        vn = params[j, _VN]
+        for p in range(colptr[j], colptr[j + 1]):
+            i = rows[p]
+            g = gdata[p] * xj
+            work[0, i] += g
+            work[1, i] += g * vn
 
 
 @njit(cache=True, inline="always")
-def advance(v, u, x, y, params, indptr, indices, gdata, i_ext, dt, work, spiked, spike_frac):
+def advance(v, u, x, y, params, colptr, rows, gdata, i_ext, dt, work, spiked, spike_frac):
     """Advance the state (v mV, u pA, x, y) by one step of ``dt`` ms in place.
 
     ``i_ext`` (pA, shape (n,)) is held constant over the step; ``work`` must
@@ -64,8 +70,16 @@ def advance(v, u, x, y, params, indptr, indices, gdata, i_ext, dt, work, spiked,
     # 0 gx, 1 gxv, 2 v_half, 3 u_half, 4 x_half, 5 y_half, and from prepare_work 6 = 1/C, 7 = 1/tau.
     n = v.shape[0]
     half = 0.5 * dt
-    synaptic_drive(indptr, indices, gdata, params, x, work, -1)
+    synaptic_drive(colptr, rows, gdata, params, x, work, -1)
     for i in range(n):
+        if (x[i] == 0.0 and y[i] == 0.0 and u[i] == 0.0 and v[i] == params[i, _VR] and i_ext[i] == 0.0
+                and work[0, i] == 0.0):  # fmt: skip
+            # Exactly at rest with no input: the half step changes nothing.
+            work[2, i] = v[i]
+            work[3, i] = 0.0
+            work[4, i] = 0.0
+            work[5, i] = 0.0
+            continue
         a = params[i, _A]
         b = params[i, _B]
         inv_cap = work[6, i]
@@ -80,9 +94,15 @@ def advance(v, u, x, y, params, indptr, indices, gdata, i_ext, dt, work, spiked,
         work[3, i] = ui + half * a * (b * (vi - vr) - ui)
         work[4, i] = x[i] + half * y[i] * inv_tau
         work[5, i] = y[i] - half * (2.0 * y[i] + x[i]) * inv_tau
-    synaptic_drive(indptr, indices, gdata, params, x, work, 4)
+    synaptic_drive(colptr, rows, gdata, params, x, work, 4)
     n_spikes = 0
     for i in range(n):
+        if (x[i] == 0.0 and y[i] == 0.0 and u[i] == 0.0 and v[i] == params[i, _VR] and i_ext[i] == 0.0
+                and work[0, i] == 0.0 and work[2, i] == v[i]):  # fmt: skip
+            # Exactly at rest with no input over the whole step: nothing changes.
+            spiked[i] = False
+            spike_frac[i] = 0.0
+            continue
         a = params[i, _A]
         b = params[i, _B]
         inv_cap = work[6, i]
@@ -150,7 +170,7 @@ def _external_current(step, bias, pulse_cell, pulse_start, pulse_stop, pulse_amp
 
 
 @njit(cache=True)
-def run(v, u, x, y, params, indptr, indices, gdata, bias, pulse_cell, pulse_start, pulse_stop, pulse_amp,
+def run(v, u, x, y, params, colptr, rows, gdata, bias, pulse_cell, pulse_start, pulse_stop, pulse_amp,
         dt, n_steps, record_every, v_rec, x_rec, spike_step, spike_cell, spike_frac):  # fmt: skip
     """Integrate ``n_steps`` steps of ``dt`` ms in place and record.
 
@@ -174,7 +194,7 @@ def run(v, u, x, y, params, indptr, indices, gdata, bias, pulse_cell, pulse_star
     n_rec = v_rec.shape[0]
     for step in range(n_steps):
         _external_current(step, bias, pulse_cell, pulse_start, pulse_stop, pulse_amp, i_ext)
-        if advance(v, u, x, y, params, indptr, indices, gdata, i_ext, dt, work, spiked, frac) > 0:
+        if advance(v, u, x, y, params, colptr, rows, gdata, i_ext, dt, work, spiked, frac) > 0:
             for i in range(n):
                 if spiked[i]:
                     if count < capacity:
@@ -192,21 +212,21 @@ def run(v, u, x, y, params, indptr, indices, gdata, bias, pulse_cell, pulse_star
 
 
 @njit(parallel=True, cache=True)
-def step_batch(V, U, X, Y, params, indptr, indices, gdata, i_ext, dt, work, spiked, spike_frac):
+def step_batch(V, U, X, Y, params, colptr, rows, gdata, i_ext, dt, work, spiked, spike_frac):
     """One step for ``m`` independent copies of one topology, in parallel.
 
     Shapes: V, U, X, Y, i_ext, spiked, spike_frac (m, n); params (m, n,
-    N_PARAMS); gdata (m, nnz) sharing ``indptr``/``indices``; work (m, N_WORK, n).
+    N_PARAMS); gdata (m, nnz) sharing ``colptr``/``rows``; work (m, N_WORK, n).
     Each copy is computed exactly as ``advance`` computes it alone; each
     ``work[c]`` must have been filled by ``prepare_work`` for ``params[c]``.
     """
     for c in prange(V.shape[0]):
-        advance(V[c], U[c], X[c], Y[c], params[c], indptr, indices, gdata[c], i_ext[c], dt, work[c],
+        advance(V[c], U[c], X[c], Y[c], params[c], colptr, rows, gdata[c], i_ext[c], dt, work[c],
                 spiked[c], spike_frac[c])  # fmt: skip
 
 
 @njit(parallel=True, cache=True)
-def run_batch(V, U, X, Y, params, indptr, indices, gdata, bias, pulse_cell, pulse_start, pulse_stop, pulse_amp,
+def run_batch(V, U, X, Y, params, colptr, rows, gdata, bias, pulse_cell, pulse_start, pulse_stop, pulse_amp,
               dt, n_steps, record_every, v_rec, x_rec, spike_step, spike_cell, spike_frac, spike_count):  # fmt: skip
     """``run`` for ``m`` independent copies at once (one per prange iteration).
 
@@ -216,6 +236,6 @@ def run_batch(V, U, X, Y, params, indptr, indices, gdata, bias, pulse_cell, puls
     receives each copy's spike count.
     """
     for c in prange(V.shape[0]):
-        spike_count[c] = run(V[c], U[c], X[c], Y[c], params[c], indptr, indices, gdata[c], bias[c], pulse_cell,
+        spike_count[c] = run(V[c], U[c], X[c], Y[c], params[c], colptr, rows, gdata[c], bias[c], pulse_cell,
                              pulse_start, pulse_stop, pulse_amp, dt, n_steps, record_every, v_rec[c], x_rec[c],
                              spike_step[c], spike_cell[c], spike_frac[c])  # fmt: skip

@@ -89,13 +89,17 @@ class Network:
         return tuple(seen)
 
     @cached_property
-    def csr(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``G`` as compressed sparse rows: (indptr (n+1,), indices (nnz,), data (nnz,) nS)."""
-        rows, cols = np.nonzero(self.G)
-        indptr = np.zeros(self.n_cells + 1, dtype=np.int64)
-        np.add.at(indptr, rows + 1, 1)
-        indptr = np.cumsum(indptr)
-        parts = (indptr, cols.astype(np.int64), self.G[rows, cols].copy())
+    def csc(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``G`` by presynaptic column: (colptr (n+1,), rows (nnz,) postsynaptic cells, data (nnz,) nS).
+
+        The synapses of presynaptic cell j are ``colptr[j]:colptr[j+1]``, by
+        increasing postsynaptic cell; this is the order of the kernels' ``gdata``.
+        """
+        cols, rows = np.nonzero(self.G.T)
+        colptr = np.zeros(self.n_cells + 1, dtype=np.int64)
+        np.add.at(colptr, cols + 1, 1)
+        colptr = np.cumsum(colptr)
+        parts = (colptr, rows.astype(np.int64), self.G[rows, cols].copy())
         for part in parts:
             part.setflags(write=False)
         return parts

@@ -93,7 +93,7 @@ class Simulator:
         self.t_ms = 0.0
         self.steps = 0
         self._params = np.ascontiguousarray(network.params)
-        self._indptr, self._indices, self._gdata = network.csr
+        self._colptr, self._rows, self._gdata = network.csc
         n = network.n_cells
         self._work = np.empty((kernels.N_WORK, n))
         kernels.prepare_work(self._params, self._work)
@@ -109,7 +109,7 @@ class Simulator:
     def step(self, i_ext_pA: np.ndarray | None = None) -> np.ndarray:
         """Advance one step with external current ``i_ext_pA`` (pA); returns the spike flags."""
         v, u, x, y = self.state
-        kernels.advance(v, u, x, y, self._params, self._indptr, self._indices, self._gdata,
+        kernels.advance(v, u, x, y, self._params, self._colptr, self._rows, self._gdata,
                         self._zero if i_ext_pA is None else i_ext_pA, self.dt_ms, self._work,
                         self.spiked, self.spike_frac)  # fmt: skip
         self.steps += 1
@@ -200,9 +200,9 @@ def simulate(network: Network, duration_ms: float, dt_ms: float = 0.5, pulses: S
     spike_step = np.empty(capacity, dtype=np.int64)
     spike_cell = np.empty(capacity, dtype=np.int64)
     spike_frac = np.empty(capacity)
-    indptr, indices, gdata = network.csr
+    colptr, rows, gdata = network.csc
     v, u, x, y = state
-    count = kernels.run(v, u, x, y, np.ascontiguousarray(network.params), indptr, indices, gdata, bias,
+    count = kernels.run(v, u, x, y, np.ascontiguousarray(network.params), colptr, rows, gdata, bias,
                         cells, start, stop, amps, dt_ms, n_steps, record_every, v_rec, x_rec,
                         spike_step, spike_cell, spike_frac)  # fmt: skip
     if count > capacity:
@@ -246,14 +246,14 @@ def simulate_batch(network: Network, duration_ms: float, dt_ms: float = 0.5, pul
 
     ``params`` (m, n_cells, N_PARAMS) and ``gdata`` (m, nnz) give each copy
     its own cell parameters and conductances (nS, in the order of
-    ``network.csr``); missing ones are the network's own. ``bias_pA``
+    ``network.csc``); missing ones are the network's own. ``bias_pA``
     (m, n_cells), ``state`` (m, 4, n_cells). ``record_every = 0`` records no
     trace. The pulse protocol is the same for all copies.
     """
     dt_ms = check_dt(dt_ms)
     duration_ms = check_duration(duration_ms)
     n = network.n_cells
-    indptr, indices, base_g = network.csr
+    colptr, rows, base_g = network.csc
     sizes = [len(a) for a in (params, gdata, bias_pA, state) if a is not None]
     m = copies if copies is not None else (sizes[0] if sizes else 1)
     if any(size != m for size in sizes):
@@ -281,7 +281,7 @@ def simulate_batch(network: Network, duration_ms: float, dt_ms: float = 0.5, pul
     spike_frac = np.empty((m, capacity))
     spike_count = np.empty(m, dtype=np.int64)
     V, U, X, Y = (np.ascontiguousarray(init[:, r, :]) for r in range(4))
-    kernels.run_batch(V, U, X, Y, params, indptr, indices, gdata, bias, cells, start, stop, amps, dt_ms, n_steps,
+    kernels.run_batch(V, U, X, Y, params, colptr, rows, gdata, bias, cells, start, stop, amps, dt_ms, n_steps,
                       record_every, v_rec, x_rec, spike_step, spike_cell, spike_frac, spike_count)  # fmt: skip
     if np.any(spike_count > capacity):
         raise ModelError(f"{network.name}: a copy's spikes overflowed the buffer of {capacity}; it runs away")

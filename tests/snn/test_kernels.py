@@ -58,7 +58,7 @@ def test_batch_is_bit_identical_to_single_network_runs():
         variants.append(base.with_cells(cells).with_G(base.G * (1 + 0.1 * rng.random())))
     pulses = [kick("A.E1", 10.0), kick("aversive", 400.0)]
     batch = simulate_batch(base, 800.0, 0.5, pulses, params=np.stack([n.params for n in variants]),
-                           gdata=np.stack([n.csr[2] for n in variants]), record_every=1)  # fmt: skip
+                           gdata=np.stack([n.csc[2] for n in variants]), record_every=1)  # fmt: skip
     for c, net in enumerate(variants):
         single = simulate(net, 800.0, 0.5, pulses)
         np.testing.assert_array_equal(batch.v[c], single.v)
@@ -69,11 +69,11 @@ def test_batch_is_bit_identical_to_single_network_runs():
 
 def test_batch_copies_with_weak_excitation_do_not_latch():
     net = latch()
-    gdata = np.stack([net.csr[2]] * 2)
-    indptr, indices, _ = net.csr
+    gdata = np.stack([net.csc[2]] * 2)
+    colptr, rows, _ = net.csc
     e1, e2 = net.index("E1"), net.index("E2")
-    for p in range(indptr[e2], indptr[e2 + 1]):
-        if indices[p] == e1:
+    for p in range(colptr[e1], colptr[e1 + 1]):
+        if rows[p] == e2:
             gdata[1, p] = 2.0  # E1 -> E2 far below G_exc = 20 nS
     batch = simulate_batch(net, 300.0, 0.1, [kick("E1", 10.0)], gdata=gdata)
     e2_spikes = [(batch.spike_cell[c, : batch.spike_count[c]] == e2).sum() for c in range(2)]
