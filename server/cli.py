@@ -207,6 +207,46 @@ def mocap(
                f"{speed:.3f} +- {err:.3f} cm/min ({parts}); wrote {out}")  # fmt: skip
 
 
+@app.command()
+def serve(
+    robot: Annotated[str, typer.Option(help="sim (the simulated robot) or beaglebone.")] = "sim",
+    host: Annotated[str, typer.Option(help="Address to bind; off loopback a token is required.")] = "127.0.0.1",
+    port: Annotated[int, typer.Option(help="API port.")] = 8000,
+    dashboard_port: Annotated[int, typer.Option(help="Dashboard port.")] = 8080,
+    no_dashboard: Annotated[bool, typer.Option("--no-dashboard", help="Do not start the dashboard.")] = False,
+    token: Annotated[str | None, typer.Option(help="Bearer token (generated off loopback if not given).")] = None,
+    record: Annotated[Path | None, typer.Option(help="Record every step into this folder.")] = None,
+    data_dir: Annotated[Path, typer.Option(help="Folder for mocap jobs (SQLite table, uploads, results).")] = Path(
+        "cpgbot-data"),  # fmt: skip
+    protect_reads: Annotated[bool, typer.Option("--protect-reads", help="Token for reads and the websocket too.")]
+    = False,  # fmt: skip
+) -> None:
+    """Run the robot's server: the real-time loop, the REST API and the websocket."""
+    import uvicorn
+    from pydantic import ValidationError
+
+    from server.app import create_app
+    from server.settings import Settings
+
+    try:
+        settings = Settings(robot=robot, host=host, port=port, dashboard_port=dashboard_port,
+                            dashboard=not no_dashboard, token=token, record_dir=record, data_dir=data_dir,
+                            protect_reads=protect_reads)  # fmt: skip
+    except ValidationError as error:
+        fail("; ".join(f"{'.'.join(map(str, e['loc'])) or 'settings'}: {e['msg']}" for e in error.errors()))
+    shown = "localhost" if settings.loopback else settings.host
+    base = f"{shown}:{settings.port}"
+    typer.echo(f"cpgbot server on the {settings.robot} robot: http://{base}/api/status "
+               f"(API docs http://{base}/docs, websocket ws://{base}/ws/state)")  # fmt: skip
+    if settings.generated_token:
+        typer.echo(f"token (needed for control and uploads): {settings.token}")
+    if settings.dashboard:
+        typer.echo("dashboard: not built yet (it lands with the dashboard issue); the API above is complete")
+    if settings.record_dir is not None:
+        typer.echo(f"recording into {settings.record_dir}")
+    uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level="warning")
+
+
 def main() -> None:
     app()
 

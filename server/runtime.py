@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import os
 import signal
 import threading
 import time
@@ -39,7 +40,7 @@ FRAME_EVERY_MS = 10.0
 BLOCK_ROWS = 200
 #: The loop sleeps until this long (s) before a deadline, then spins.
 SPIN_S = 150e-6
-LATENESS_WINDOW = 1 << 17
+LATENESS_WINDOW = 1 << 15  # the last 16 s at 0.5 ms: percentiles stay cheap
 
 
 class LatenessStats:
@@ -58,6 +59,12 @@ class LatenessStats:
             self.overruns += 1
         if lateness_us > self.max_us:
             self.max_us = lateness_us
+
+    def reset(self) -> None:
+        """Start a new measurement window."""
+        self.count = 0
+        self.overruns = 0
+        self.max_us = 0.0
 
     def summary(self) -> dict:
         """p50, p99, max (us) and overruns."""
@@ -116,6 +123,15 @@ class Subscription:
             return None
 
 
+def _realtime_priority(priority: int = 50) -> str:
+    """Make the calling thread SCHED_FIFO (it then preempts ordinary work on its core); returns the policy."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        return f"SCHED_FIFO {priority}"
+    except (AttributeError, OSError, PermissionError) as error:
+        return f"normal ({type(error).__name__}: no real-time priority)"
+
+
 def _fine_timer_slack() -> None:
     # Linux wakes sleeping threads up to 50 us late by default (timer slack);
     # 1 ns makes sleep() precise for this thread. Elsewhere this is a no-op.
@@ -129,7 +145,7 @@ class Runtime:
     def __init__(self, robot: Robot | None = None, cpg: CpgController | None = None, *, dt_ms: float = 0.5,
                  realtime: bool = True, limits: SafetyLimits | None = None, k_p_pA: float | None = None,
                  recorder: Recorder | None = None, frame_every_ms: float = FRAME_EVERY_MS,
-                 keep_rows: bool = False) -> None:  # fmt: skip
+                 keep_rows: bool = False, realtime_priority: bool = False) -> None:  # fmt: skip
         self.robot = robot if robot is not None else SimulatedRobot()
         self.cpg = cpg if cpg is not None else CpgController(dt_ms=dt_ms)
         if k_p_pA is not None:
@@ -140,6 +156,8 @@ class Runtime:
         self.robot.pwm_limit = self.safety.limits.pwm_limit
         self.recorder = recorder
         self.keep_rows = keep_rows
+        self.realtime_priority = realtime_priority
+        self.scheduling = "normal"
         self.rows: list[np.ndarray] = []
         self.stats = LatenessStats()
         self.state = "stopped"
@@ -163,6 +181,11 @@ class Runtime:
         self.z = np.zeros(4)
         self.efforts = np.zeros(4)
         self.steps = 0
+
+    @property
+    def network(self):
+        """The network the loop runs."""
+        return self.cpg.network
 
     # --- commands (any thread) -------------------------------------------------
 
@@ -225,6 +248,10 @@ class Runtime:
         value = check_pwm_limit(value, self.safety.limits.pwm_ceiling)
         self._commands.append(("pwm_limit", value))
 
+    def reset_stats(self) -> None:
+        """Start a new window of lateness statistics."""
+        self.stats.reset()
+
     def inject_pause(self, ms: float) -> None:
         """Testing aid: make the next step hang for ``ms`` (a stalled loop)."""
         self._commands.append(("pause", float(ms)))
@@ -273,7 +300,8 @@ class Runtime:
             "fault": self.fault.to_dict() if self.fault else None,
             "k_p_pA": cpg.k_p_pA,
             "pwm_limit": self.robot.pwm_limit,
-            "loop": {"dt_ms": self.dt_ms, **self.stats.summary(), "realtime": self.realtime},
+            "loop": {"dt_ms": self.dt_ms, **self.stats.summary(), "realtime": self.realtime,
+                     "scheduling": self.scheduling},
         }
 
     # --- the loop ----------------------------------------------------------------
@@ -371,6 +399,8 @@ class Runtime:
 
     def _loop(self) -> None:
         _fine_timer_slack()
+        if self.realtime_priority:
+            self.scheduling = _realtime_priority()
         dt_s = self.dt_ms / 1000.0
         dt_us = self.dt_ms * 1000.0
         watchdog_s = self.safety.limits.watchdog_ms / 1000.0

@@ -1,0 +1,129 @@
+"""Motion-capture jobs: a bounded queue, a process pool, and a SQLite table that survives restarts.
+
+A job runs ``mocap.analyze_video`` and writes its files in a worker process,
+so a heavy video never touches the control loop's process. Each job has a
+folder ``<data_dir>/jobs/<id>/`` with the upload and ``result/``.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import sqlite3
+import threading
+import time
+import uuid
+from concurrent.futures import Future, ProcessPoolExecutor
+from pathlib import Path
+
+SCHEMA = """
+CREATE TABLE IF NOT EXISTS jobs (
+    id TEXT PRIMARY KEY,
+    status TEXT NOT NULL,
+    filename TEXT NOT NULL,
+    created REAL NOT NULL,
+    started REAL,
+    finished REAL,
+    error TEXT,
+    summary TEXT
+)
+"""
+
+
+class QueueFull(RuntimeError):
+    """More jobs are queued or running than the queue holds."""
+
+
+def run_mocap_job(video: str, result_dir: str) -> dict:
+    """Worker side: analyse ``video`` and write the outputs into ``result_dir``; returns the summary."""
+    import os
+
+    os.nice(5)  # the robot's loop comes first
+    from mocap.config import MocapConfig
+    from mocap.pipeline import analyze_video
+    from server.mocap_files import write_mocap
+
+    result = analyze_video(Path(video), MocapConfig.load())
+    return write_mocap(result, Path(result_dir), {"video": Path(video).name})
+
+
+class JobManager:
+    """Queue, run and remember mocap jobs."""
+
+    def __init__(self, data_dir: Path, workers: int = 1, queue_limit: int = 4) -> None:
+        self.root = Path(data_dir) / "jobs"
+        self.root.mkdir(parents=True, exist_ok=True)
+        self.queue_limit = queue_limit
+        self._db_path = Path(data_dir) / "jobs.sqlite"
+        self._lock = threading.Lock()
+        with self._db() as db:
+            db.execute(SCHEMA)
+            # Jobs cut short by a restart cannot resume in a pool that is gone.
+            db.execute("UPDATE jobs SET status = 'failed', error = 'the server restarted before the job finished', "
+                       "finished = ? WHERE status IN ('queued', 'running')", (time.time(),))  # fmt: skip
+        self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
+
+    def _db(self) -> sqlite3.Connection:
+        db = sqlite3.connect(self._db_path, timeout=10, isolation_level=None)
+        db.row_factory = sqlite3.Row
+        return db
+
+    def new_job(self, filename: str) -> tuple[str, Path]:
+        """Reserve an id and its folder (raises QueueFull); the caller stores the upload there."""
+        with self._lock, self._db() as db:
+            busy = db.execute("SELECT COUNT(*) FROM jobs WHERE status IN ('queued', 'running')").fetchone()[0]
+            if busy >= self.queue_limit:
+                raise QueueFull(f"{busy} mocap jobs are queued or running; the queue holds {self.queue_limit}")
+            job_id = uuid.uuid4().hex[:12]
+            folder = self.root / job_id
+            folder.mkdir()
+            db.execute("INSERT INTO jobs (id, status, filename, created) VALUES (?, 'uploading', ?, ?)",
+                       (job_id, filename, time.time()))  # fmt: skip
+        return job_id, folder
+
+    def discard(self, job_id: str) -> None:
+        """Forget a job whose upload was refused."""
+        import shutil
+
+        with self._db() as db:
+            db.execute("DELETE FROM jobs WHERE id = ?", (job_id,))
+        shutil.rmtree(self.root / job_id, ignore_errors=True)
+
+    def submit(self, job_id: str, video: Path) -> None:
+        """Queue the analysis of an uploaded video."""
+        with self._db() as db:
+            db.execute("UPDATE jobs SET status = 'queued' WHERE id = ?", (job_id,))
+        future = self._pool.submit(run_mocap_job, str(video), str(self.root / job_id / "result"))
+        with self._db() as db:
+            db.execute("UPDATE jobs SET status = 'running', started = ? WHERE id = ? AND status = 'queued'",
+                       (time.time(), job_id))  # fmt: skip
+        future.add_done_callback(lambda f: self._finish(job_id, f))
+
+    def _finish(self, job_id: str, future: Future) -> None:
+        try:
+            summary = future.result()
+        except Exception as error:  # noqa: BLE001  (a failed job is data, not a crash)
+            status, text, error_text = "failed", None, f"{type(error).__name__}: {error}"
+        else:
+            ok = summary.get("status") == "ok"
+            status, text, error_text = ("done" if ok else "failed"), json.dumps(summary), (
+                None if ok else summary.get("message"))  # fmt: skip
+        with self._db() as db:
+            db.execute("UPDATE jobs SET status = ?, finished = ?, summary = ?, error = ? WHERE id = ?",
+                       (status, time.time(), text, error_text, job_id))  # fmt: skip
+
+    def get(self, job_id: str) -> dict | None:
+        with self._db() as db:
+            row = db.execute("SELECT * FROM jobs WHERE id = ?", (job_id,)).fetchone()
+        if row is None:
+            return None
+        job = dict(row)
+        job["summary"] = json.loads(job["summary"]) if job["summary"] else None
+        return job
+
+    def result_file(self, job_id: str, name: str) -> Path | None:
+        path = self.root / job_id / "result" / name
+        return path if path.is_file() else None
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=False, cancel_futures=True)

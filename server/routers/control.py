@@ -1,0 +1,74 @@
+"""State-changing routes: the aversive stimulus, start/stop/reset, parameters."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from fastapi import APIRouter, HTTPException, status
+from pydantic import BaseModel, ConfigDict, Field
+
+from server.deps import Authorized, RuntimeDep
+
+router = APIRouter(prefix="/api", tags=["control"], dependencies=[Authorized])
+
+
+class Stimulus(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    kind: Literal["aversive"] = "aversive"
+
+
+class StimulusAccepted(BaseModel):
+    kind: str
+    direction_before: str
+    direction_expected: str
+
+
+class RunCommand(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    action: Literal["start", "stop", "reset"]
+
+
+class Params(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    k_p: float | None = Field(None, ge=0, le=1000, description="proprioceptive gain (pA)")
+    pwm_limit: float | None = Field(None, gt=0, le=0.5, description="PWM duty limit (fraction, at most 0.5)")
+
+
+@router.post("/stimulus", status_code=status.HTTP_202_ACCEPTED)
+def stimulus(runtime: RuntimeDep, body: Stimulus | None = None) -> StimulusAccepted:
+    """Deliver the aversive stimulus: the gait reverses (a second one returns it forward)."""
+    state = runtime.status()["state"]
+    if state != "running":
+        raise HTTPException(status.HTTP_409_CONFLICT, f"the robot is {state}; start it first")
+    before, after = runtime.trigger_aversive()
+    return StimulusAccepted(kind=(body or Stimulus()).kind, direction_before=before, direction_expected=after)
+
+
+@router.post("/run")
+def run(command: RunCommand, runtime: RuntimeDep) -> dict:
+    """Start, stop, or reset after a fault (reset needs the robot stopped, which a fault ensures)."""
+    try:
+        if command.action == "start":
+            runtime.start()
+        elif command.action == "stop":
+            runtime.stop()
+        else:
+            runtime.reset()
+    except RuntimeError as error:
+        raise HTTPException(status.HTTP_409_CONFLICT, str(error)) from error
+    return runtime.status()
+
+
+@router.put("/params")
+def params(body: Params, runtime: RuntimeDep) -> dict:
+    """Set the feedback gain k_p (pA, 0-1000) and the PWM limit (0-0.5)."""
+    try:
+        if body.k_p is not None:
+            runtime.set_k_p(body.k_p)
+        if body.pwm_limit is not None:
+            runtime.set_pwm_limit(body.pwm_limit)
+    except ValueError as error:
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_ENTITY, str(error)) from error
+    now = runtime.status()
+    return {"k_p": body.k_p if body.k_p is not None else now["k_p_pA"],
+            "pwm_limit": body.pwm_limit if body.pwm_limit is not None else now["pwm_limit"]}  # fmt: skip

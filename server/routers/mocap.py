@@ -1,0 +1,110 @@
+"""Video uploads for motion capture, jobs and their results."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+from fastapi import APIRouter, HTTPException, Request, status
+from fastapi.responses import FileResponse
+
+from mocap.config import MocapError
+from mocap.video import probe
+from server.deps import Authorized, JobsDep, ReadAuthorized, SettingsDep
+from server.jobs import QueueFull
+
+router = APIRouter(prefix="/api/mocap", tags=["mocap"])
+RESULT_FILES = {"tracks.csv": "text/csv", "summary.json": "application/json", "traces.png": "image/png",
+                "displacement.png": "image/png"}  # fmt: skip
+VIDEO_SUFFIXES = {".mp4", ".avi", ".mov", ".mkv", ".m4v", ".webm"}
+
+
+class TooLarge(Exception):
+    pass
+
+
+async def _save_raw(request: Request, path: Path, limit: int) -> None:
+    size = 0
+    with open(path, "wb") as f:
+        async for chunk in request.stream():
+            size += len(chunk)
+            if size > limit:
+                raise TooLarge
+            f.write(chunk)
+
+
+async def _save_multipart(request: Request, path: Path, limit: int) -> str:
+    form = await request.form(max_files=1, max_fields=4)
+    upload = form.get("file") or form.get("video")
+    if upload is None or isinstance(upload, str):
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_ENTITY, "send the video as the form field 'file'")
+    size = 0
+    with open(path, "wb") as f:
+        while chunk := await upload.read(1 << 20):
+            size += len(chunk)
+            if size > limit:
+                raise TooLarge
+            f.write(chunk)
+    await upload.close()
+    return upload.filename or "upload.mp4"
+
+
+@router.post("", status_code=status.HTTP_202_ACCEPTED, dependencies=[Authorized])
+async def upload(request: Request, jobs: JobsDep, settings: SettingsDep) -> dict:
+    """Upload a video (multipart field ``file``, or the raw body with ``X-Filename``); 202 with the job id."""
+    limit = settings.upload_limit_bytes
+    declared = request.headers.get("content-length")
+    if declared is not None and declared.isdigit() and int(declared) > limit + 64 * 1024:
+        raise HTTPException(status.HTTP_413_REQUEST_ENTITY_TOO_LARGE,
+                            f"the upload is {int(declared)} bytes; the limit is {limit} bytes")  # fmt: skip
+    name = request.headers.get("x-filename", "upload.mp4")
+    try:
+        job_id, folder = jobs.new_job(name)
+    except QueueFull as error:
+        raise HTTPException(status.HTTP_429_TOO_MANY_REQUESTS, str(error)) from error
+    video = folder / "upload.part"
+    try:
+        if request.headers.get("content-type", "").startswith("multipart/form-data"):
+            name = await _save_multipart(request, video, limit)
+        else:
+            await _save_raw(request, video, limit)
+        suffix = Path(name).suffix.lower()
+        final = folder / f"video{suffix if suffix in VIDEO_SUFFIXES else '.mp4'}"
+        shutil.move(video, final)
+        probe(final)
+    except TooLarge:
+        jobs.discard(job_id)
+        raise HTTPException(status.HTTP_413_REQUEST_ENTITY_TOO_LARGE, f"the upload exceeds {limit} bytes") from None
+    except MocapError as error:
+        jobs.discard(job_id)
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_ENTITY, str(error).replace(str(final), name)) from None
+    except HTTPException:
+        jobs.discard(job_id)
+        raise
+    jobs.submit(job_id, final)
+    return {"id": job_id, "status": "queued", "url": f"/api/mocap/{job_id}"}
+
+
+@router.get("/{job_id}", dependencies=[ReadAuthorized])
+def job(job_id: str, jobs: JobsDep) -> dict:
+    """Status (queued, running, done, failed), and the result or the error."""
+    found = jobs.get(job_id)
+    if found is None:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"no mocap job {job_id!r}")
+    body = {"id": job_id, "status": found["status"], "filename": found["filename"], "error": found["error"],
+            "created": found["created"], "finished": found["finished"], "result": None}  # fmt: skip
+    if found["summary"] is not None:
+        body["result"] = {"summary": found["summary"],
+                          "files": {name: f"/api/mocap/{job_id}/{name}" for name in RESULT_FILES}}  # fmt: skip
+    return body
+
+
+@router.get("/{job_id}/{name}", dependencies=[ReadAuthorized])
+def result_file(job_id: str, name: str, jobs: JobsDep) -> FileResponse:
+    """One file of a finished job: tracks.csv, summary.json, traces.png or displacement.png."""
+    if name not in RESULT_FILES:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"no file {name!r}; jobs have {sorted(RESULT_FILES)}")
+    path = jobs.result_file(job_id, name)
+    if path is None:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"job {job_id!r} has no {name} (unknown or unfinished)")
+    return FileResponse(path, media_type=RESULT_FILES[name])

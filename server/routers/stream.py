@@ -1,0 +1,85 @@
+"""The live state over a websocket: decimated frames, dropped rather than queued for slow clients.
+
+Schema: docs/api.md (``schema`` 1).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+
+from fastapi import APIRouter, WebSocket, WebSocketDisconnect
+
+from server.deps import websocket_allowed
+from server.runtime import Frame
+
+router = APIRouter(tags=["stream"])
+SCHEMA_VERSION = 1
+MIN_RATE_HZ, MAX_RATE_HZ, DEFAULT_RATE_HZ = 10.0, 100.0, 50.0
+
+
+def frame_message(frame: Frame, spikes: list[int], modules: tuple[str, ...]) -> str:
+    """The JSON text of one frame (``spikes``: cells that spiked since the client's previous frame)."""
+    return json.dumps({
+        "schema": SCHEMA_VERSION,
+        "seq": frame.step,
+        "t_ms": round(frame.t_ms, 3),
+        "v": [round(float(v), 3) for v in frame.v],
+        "spikes": spikes,
+        "modules": dict(zip(modules, frame.active, strict=True)),
+        "active_module": frame.active_module,
+        "positions": [round(float(z), 5) for z in frame.positions],
+        "efforts": [round(float(e), 4) for e in frame.efforts],
+        "direction": frame.direction,
+        "state": frame.state,
+        "x_cm": None if frame.x_cm is None else round(frame.x_cm, 4),
+    }, separators=(",", ":"))  # fmt: skip
+
+
+@router.websocket("/ws/state")
+async def state(websocket: WebSocket) -> None:
+    """Frames at ``?rate_hz=`` (10-100, default 50); a client that stops reading is disconnected."""
+    if not websocket_allowed(websocket):
+        await websocket.close(code=1008, reason="this websocket needs the server's token")
+        return
+    try:
+        rate = float(websocket.query_params.get("rate_hz", DEFAULT_RATE_HZ))
+    except ValueError:
+        rate = math.nan
+    if not MIN_RATE_HZ <= rate <= MAX_RATE_HZ:
+        await websocket.accept()
+        await websocket.close(code=1008, reason=f"rate_hz must lie in {MIN_RATE_HZ:g}-{MAX_RATE_HZ:g}")
+        return
+    await websocket.accept()
+    runtime = websocket.app.state.runtime
+    timeout = websocket.app.state.settings.ws_send_timeout_s
+    modules = runtime.network.modules
+    sub = runtime.subscribe(maxlen=8)
+    period = 1.0 / rate
+    loop = asyncio.get_running_loop()
+    next_time = loop.time()
+    spikes: set[int] = set()
+    try:
+        while True:
+            next_time += period
+            await asyncio.sleep(max(0.0, next_time - loop.time()))
+            latest = None
+            while sub.frames:
+                latest = sub.frames.popleft()
+                spikes.update(latest.spikes)
+            if latest is None:
+                continue
+            text = frame_message(latest, sorted(spikes), modules)
+            spikes.clear()
+            await asyncio.wait_for(websocket.send_text(text), timeout)
+            if loop.time() - next_time > 1.0:
+                next_time = loop.time()  # fell far behind: skip ahead, never burst
+    except (TimeoutError, WebSocketDisconnect, RuntimeError, ConnectionError):
+        pass
+    finally:
+        runtime.unsubscribe(sub)
+        try:
+            await websocket.close()
+        except Exception:  # noqa: BLE001, S110  (the socket may be gone already)
+            pass
