@@ -19,9 +19,7 @@ $(VENV)/.installed-test: pyproject.toml | $(BIN)/python
 	touch $@ $(VENV)/.installed
 
 serve: $(VENV)/.installed
-	@echo "cpgbot serve, the server on the robot, is not built yet (it lands with the service issue)."
-	@echo "What runs today: $(BIN)/cpgbot simulate --circuit reversible --duration 10 --stimulus-at 5 --out out/rev --plot out/rev.png"
-	@exit 1
+	$(BIN)/cpgbot serve --robot sim --record recordings --data-dir cpgbot-data
 
 test: $(VENV)/.installed-test
 	$(BIN)/ruff check .
@@ -39,6 +37,7 @@ bench: $(VENV)/.installed-bench
 	$(BIN)/python benchmarks/kernel.py
 	$(BIN)/python benchmarks/realtime.py
 	$(BIN)/python benchmarks/mocap.py
+	$(BIN)/python benchmarks/server_load.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache
