@@ -6,8 +6,7 @@ import pytest
 from mocap.analysis import fit_speed
 from mocap.config import MocapConfig, MocapError
 from mocap.pipeline import analyze_video
-
-REAL_VIDEO = "../shared/data/real/ball.mp4"
+from tests.conftest import REAL_VIDEO
 
 
 def rms_error_px(result, rendered):

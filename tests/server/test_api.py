@@ -15,10 +15,9 @@ from mocap.render import RenderSettings, render_video
 from server.app import create_app
 from server.closed_loop import marker_trajectories, run_robot
 from server.settings import Settings
+from tests.conftest import REAL_VIDEO
 
 from .conftest import Server
-
-REAL_VIDEO = "../shared/data/real/ball.mp4"
 
 
 def wait_until(predicate, timeout):

@@ -7,9 +7,9 @@ import pytest
 from typer.testing import CliRunner
 
 from server.cli import app
+from tests.conftest import REAL_VIDEO
 
 runner = CliRunner()
-REAL_VIDEO = "../shared/data/real/ball.mp4"
 
 
 @pytest.fixture(scope="module")
@@ -47,7 +47,7 @@ def test_mocap_writes_tracks_summary_and_figures(rendered, tmp_path):
 
 def test_no_markers_is_a_result_not_a_crash(tmp_path):
     out = tmp_path / "ball"
-    result = runner.invoke(app, ["mocap", REAL_VIDEO, "--out", str(out)])
+    result = runner.invoke(app, ["mocap", str(REAL_VIDEO), "--out", str(out)])
     assert result.exit_code == 3
     assert "no markers found in 60 frames" in result.output
     assert json.loads((out / "summary.json").read_text())["status"] == "no_markers"
