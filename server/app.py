@@ -16,7 +16,7 @@ from server.settings import Settings
 from snn.cpg import CpgController
 
 
-def build_runtime(settings: Settings, realtime_priority: bool = False) -> Runtime:
+def build_runtime(settings: Settings, realtime_priority: bool = False, cpu: int | None = None) -> Runtime:
     """Robot, CPG, safety limits and (optionally) the recorder, from the settings."""
     if settings.robot == "sim":
         from hardware.simulated import SimulatedRobot
@@ -34,7 +34,7 @@ def build_runtime(settings: Settings, realtime_priority: bool = False) -> Runtim
                             settings={"robot": settings.robot, "k_p_pA": settings.k_p, "dt_ms": settings.dt_ms,
                                       "pwm_limit": settings.pwm_limit})  # fmt: skip
     return Runtime(robot, cpg, limits=SafetyLimits(pwm_limit=settings.pwm_limit), recorder=recorder,
-                   realtime_priority=realtime_priority)
+                   realtime_priority=realtime_priority, cpu=cpu)
 
 
 def create_app(settings: Settings, runtime: Runtime | None = None) -> FastAPI:
@@ -51,7 +51,8 @@ def create_app(settings: Settings, runtime: Runtime | None = None) -> FastAPI:
             app.state.runtime = LoopProcess(settings, reversible_cpg())
         else:
             app.state.runtime = build_runtime(settings)
-        app.state.jobs = JobManager(settings.data_dir, settings.mocap_workers, settings.mocap_queue)
+        app.state.jobs = JobManager(settings.data_dir, settings.mocap_workers, settings.mocap_queue,
+                                    avoid_cpu=settings.loop_cpu if settings.loop_process else None)  # fmt: skip
         app.state.runtime.start()
         try:
             yield

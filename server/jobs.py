@@ -34,11 +34,18 @@ class QueueFull(RuntimeError):
     """More jobs are queued or running than the queue holds."""
 
 
-def run_mocap_job(video: str, result_dir: str) -> dict:
-    """Worker side: analyse ``video`` and write the outputs into ``result_dir``; returns the summary."""
+def _worker_init(avoid_cpu: int | None) -> None:
     import os
 
     os.nice(5)  # the robot's loop comes first
+    if avoid_cpu is not None and hasattr(os, "sched_setaffinity"):
+        others = set(os.sched_getaffinity(0)) - {avoid_cpu}
+        if others:
+            os.sched_setaffinity(0, others)  # and keeps its core
+
+
+def run_mocap_job(video: str, result_dir: str) -> dict:
+    """Worker side: analyse ``video`` and write the outputs into ``result_dir``; returns the summary."""
     from mocap.config import MocapConfig
     from mocap.pipeline import analyze_video
     from server.mocap_files import write_mocap
@@ -50,7 +57,7 @@ def run_mocap_job(video: str, result_dir: str) -> dict:
 class JobManager:
     """Queue, run and remember mocap jobs."""
 
-    def __init__(self, data_dir: Path, workers: int = 1, queue_limit: int = 4) -> None:
+    def __init__(self, data_dir: Path, workers: int = 1, queue_limit: int = 4, avoid_cpu: int | None = None) -> None:
         self.root = Path(data_dir) / "jobs"
         self.root.mkdir(parents=True, exist_ok=True)
         self.queue_limit = queue_limit
@@ -61,7 +68,8 @@ class JobManager:
             # Jobs cut short by a restart cannot resume in a pool that is gone.
             db.execute("UPDATE jobs SET status = 'failed', error = 'the server restarted before the job finished', "
                        "finished = ? WHERE status IN ('queued', 'running')", (time.time(),))  # fmt: skip
-        self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
+        self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                                         initializer=_worker_init, initargs=(avoid_cpu,))  # fmt: skip
 
     def _db(self) -> sqlite3.Connection:
         db = sqlite3.connect(self._db_path, timeout=10, isolation_level=None)

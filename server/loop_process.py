@@ -110,7 +110,7 @@ def _child_main(settings_json: str, conn, ring_name: str, n_cells: int, n_module
     from server.settings import Settings
 
     settings = Settings.model_validate_json(settings_json)
-    runtime = build_runtime(settings, realtime_priority=settings.realtime_priority)
+    runtime = build_runtime(settings, realtime_priority=settings.realtime_priority, cpu=settings.loop_cpu)
     ring = FrameRing(n_cells, n_modules, name=ring_name)
     runtime._subscribers.append(_RingWriter(ring, runtime.network.modules))
     runtime.install_signal_handlers()
@@ -164,6 +164,10 @@ class LoopProcess:
         self._proc.start()
         if not self._conn.poll(120) or self._conn.recv()[0] != "ready":
             raise RuntimeError("the loop process did not start")
+        if settings.loop_cpu is not None and hasattr(os, "sched_setaffinity"):
+            others = set(os.sched_getaffinity(0)) - {settings.loop_cpu}
+            if others:
+                os.sched_setaffinity(0, others)  # the web server's threads stay off the loop's core
         self._subscribers: list[Subscription] = []
         self._read = 0
         self._polling = True

@@ -145,7 +145,7 @@ class Runtime:
     def __init__(self, robot: Robot | None = None, cpg: CpgController | None = None, *, dt_ms: float = 0.5,
                  realtime: bool = True, limits: SafetyLimits | None = None, k_p_pA: float | None = None,
                  recorder: Recorder | None = None, frame_every_ms: float = FRAME_EVERY_MS,
-                 keep_rows: bool = False, realtime_priority: bool = False) -> None:  # fmt: skip
+                 keep_rows: bool = False, realtime_priority: bool = False, cpu: int | None = None) -> None:  # fmt: skip
         self.robot = robot if robot is not None else SimulatedRobot()
         self.cpg = cpg if cpg is not None else CpgController(dt_ms=dt_ms)
         if k_p_pA is not None:
@@ -157,6 +157,7 @@ class Runtime:
         self.recorder = recorder
         self.keep_rows = keep_rows
         self.realtime_priority = realtime_priority
+        self.cpu = cpu
         self.scheduling = "normal"
         self.rows: list[np.ndarray] = []
         self.stats = LatenessStats()
@@ -399,8 +400,13 @@ class Runtime:
 
     def _loop(self) -> None:
         _fine_timer_slack()
+        if self.cpu is not None:
+            with contextlib.suppress(OSError, AttributeError):
+                os.sched_setaffinity(0, {self.cpu})  # this thread only: the loop keeps its core to itself
         if self.realtime_priority:
             self.scheduling = _realtime_priority()
+        if self.cpu is not None:
+            self.scheduling += f", CPU {self.cpu}"
         dt_s = self.dt_ms / 1000.0
         dt_us = self.dt_ms * 1000.0
         watchdog_s = self.safety.limits.watchdog_ms / 1000.0

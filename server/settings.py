@@ -7,6 +7,7 @@ variables. Unsafe values fail loudly with a message that names them.
 from __future__ import annotations
 
 import ipaddress
+import os
 import secrets
 from pathlib import Path
 from typing import Literal
@@ -16,6 +17,11 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from hardware.safety import SafetyLimits
 from server.runtime import SIM_K_P_PA
+
+
+def _default_loop_cpu() -> int | None:
+    cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+    return cpus[-1] if len(cpus) > 1 else None
 
 
 def is_loopback(host: str) -> bool:
@@ -55,6 +61,8 @@ class Settings(BaseSettings):
     loop_process: bool = True
     #: Give the loop's thread SCHED_FIFO priority when the system allows it (as root, or with CAP_SYS_NICE).
     realtime_priority: bool = True
+    #: CPU the loop keeps to itself (mocap workers stay off it); default the last one, none on one CPU.
+    loop_cpu: int | None = Field(default_factory=lambda: _default_loop_cpu())
 
     @model_validator(mode="after")
     def _check(self) -> Settings:
