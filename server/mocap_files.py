@@ -6,9 +6,6 @@ Written into a hidden sibling folder and moved into place when complete.
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import tempfile
 from importlib.metadata import version
 from pathlib import Path
 
@@ -18,6 +15,7 @@ import pandas as pd
 
 from mocap.pipeline import MARKER_NAMES, MocapResult
 from server import figures
+from server.atomic import atomic_folder
 
 TRACE_COLORS_BGR = ((255, 160, 0), (0, 200, 255), (80, 220, 80))
 
@@ -54,20 +52,10 @@ def traces_image(result: MocapResult) -> np.ndarray:
 
 def write_mocap(result: MocapResult, out_dir: Path, settings: dict) -> dict:
     """Write the outputs atomically into ``out_dir``; returns the summary."""
-    out_dir = Path(out_dir)
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
-    try:
+    with atomic_folder(out_dir) as tmp:
         tracks_frame(result).to_csv(tmp / "tracks.csv", index=False, float_format="%.4f")
         info = result.summary() | {"settings": settings, "cpgbot_version": version("cpgbot")}
         (tmp / "summary.json").write_text(json.dumps(info, indent=2) + "\n")
         cv2.imwrite(str(tmp / "traces.png"), traces_image(result))
         figures.displacement(result, tmp / "displacement.png")
-        if not out_dir.exists():
-            tmp.rename(out_dir)
-        else:
-            for item in tmp.iterdir():
-                os.replace(item, out_dir / item.name)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
     return info

@@ -9,9 +9,6 @@ from __future__ import annotations
 
 import csv
 import json
-import os
-import shutil
-import tempfile
 from dataclasses import dataclass, field
 from importlib.metadata import version
 from pathlib import Path
@@ -20,6 +17,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from server.atomic import atomic_folder
 from server.closed_loop import RobotRun, forward_speed_cm_per_min
 from snn.activity import module_bursts, module_sequence, period_ms
 from snn.circuits import REVERSE_PREFIX
@@ -117,10 +115,7 @@ def summary(out: SimulationOutput, settings: dict) -> dict:
 
 def write_simulation(out: SimulationOutput, out_dir: Path, settings: dict) -> dict:
     """Write the run's files into ``out_dir`` atomically. Returns the summary."""
-    out_dir = Path(out_dir)
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
-    try:
+    with atomic_folder(out_dir) as tmp:
         pq.write_table(trace_table(out), tmp / "trace.parquet", compression="zstd")
         with open(tmp / "spikes.csv", "w", newline="") as f:
             writer = csv.writer(f)
@@ -130,11 +125,4 @@ def write_simulation(out: SimulationOutput, out_dir: Path, settings: dict) -> di
                 writer.writerow([f"{t:.6f}", int(cell), labels[cell]])
         info = summary(out, settings)
         (tmp / "summary.json").write_text(json.dumps(info, indent=2) + "\n")
-        if not out_dir.exists():
-            tmp.rename(out_dir)
-        else:
-            for item in tmp.iterdir():
-                os.replace(item, out_dir / item.name)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
     return info

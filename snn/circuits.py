@@ -29,10 +29,14 @@ REVERSE_PREFIX = "r"
 
 def add_latch(builder: NetworkBuilder, module: str, *, G_exc: float = G_EXC, G_inh: float = G_INH,
               G_rst: float = G_RST) -> tuple[str, str, str]:  # fmt: skip
-    """Add one latch module (E1, E2 excitatory RS; I inhibitory LTS); returns the three labels."""
-    e1 = builder.add(f"{module}.E1", RS)
-    e2 = builder.add(f"{module}.E2", RS)
-    inh = builder.add(f"{module}.I", LTS)
+    """Add one latch module (E1, E2 excitatory RS; I inhibitory LTS); returns the three labels.
+
+    Cells are labelled ``<module>.E1`` etc., or plain ``E1`` etc. when ``module`` is empty.
+    """
+    prefix = f"{module}." if module else ""
+    e1 = builder.add(f"{prefix}E1", RS)
+    e2 = builder.add(f"{prefix}E2", RS)
+    inh = builder.add(f"{prefix}I", LTS)
     builder.connect(e1, e2, G_exc)
     builder.connect(e2, e1, G_exc)
     builder.connect(inh, e1, G_inh)
@@ -51,15 +55,7 @@ def add_transition(builder: NetworkBuilder, src: str, dst: str, *, G_ffw: float 
 def latch(*, G_exc: float = G_EXC, G_inh: float = G_INH, G_rst: float = G_RST) -> Network:
     """One latch module, cells ``E1``, ``E2``, ``I`` (SPEC section 2)."""
     builder = NetworkBuilder("latch")
-    e1 = builder.add("E1", RS)
-    e2 = builder.add("E2", RS)
-    inh = builder.add("I", LTS)
-    builder.connect(e1, e2, G_exc)
-    builder.connect(e2, e1, G_exc)
-    builder.connect(inh, e1, G_inh)
-    builder.connect(inh, e2, G_inh)
-    builder.connect(e1, inh, G_rst)
-    builder.connect(e2, inh, G_rst)
+    add_latch(builder, "", G_exc=G_exc, G_inh=G_inh, G_rst=G_rst)
     return builder.build()
 
 
