@@ -276,9 +276,10 @@ def simulate_batch(network: Network, duration_ms: float, dt_ms: float = 0.5, pul
     v_rec = np.empty((m, n_rec, n))
     x_rec = np.empty((m, n_rec, n))
     capacity = _spike_capacity(n, n_steps, dt_ms)
-    spike_step = np.empty((m, capacity), dtype=np.int64)
-    spike_cell = np.empty((m, capacity), dtype=np.int64)
-    spike_frac = np.empty((m, capacity))
+    # Zeroed, not empty: entries past a copy's count stay defined (and NaN-free) in the result.
+    spike_step = np.zeros((m, capacity), dtype=np.int64)
+    spike_cell = np.zeros((m, capacity), dtype=np.int64)
+    spike_frac = np.zeros((m, capacity))
     spike_count = np.empty(m, dtype=np.int64)
     V, U, X, Y = (np.ascontiguousarray(init[:, r, :]) for r in range(4))
     kernels.run_batch(V, U, X, Y, params, colptr, rows, gdata, bias, cells, start, stop, amps, dt_ms, n_steps,
