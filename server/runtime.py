@@ -100,7 +100,6 @@ class Subscription:
     maxlen: int = 64
     frames: deque = field(init=False)
     dropped: int = 0
-    _ready: threading.Event = field(default_factory=threading.Event)
 
     def __post_init__(self) -> None:
         self.frames = deque(maxlen=self.maxlen)
@@ -109,18 +108,6 @@ class Subscription:
         if len(self.frames) == self.maxlen:
             self.dropped += 1
         self.frames.append(frame)
-        self._ready.set()
-
-    def get(self, timeout: float | None = None) -> Frame | None:
-        """The oldest waiting frame, or None after ``timeout`` seconds."""
-        if not self.frames:
-            self._ready.clear()
-            if not self.frames and not self._ready.wait(timeout):
-                return None
-        try:
-            return self.frames.popleft()
-        except IndexError:
-            return None
 
 
 def _realtime_priority(priority: int = 50) -> str:
@@ -409,7 +396,6 @@ class Runtime:
             self.scheduling += f", CPU {self.cpu}"
         dt_s = self.dt_ms / 1000.0
         dt_us = self.dt_ms * 1000.0
-        watchdog_s = self.safety.limits.watchdog_ms / 1000.0
         deadline = self._heartbeat = time.perf_counter()
         while self._running.is_set() and self.state == "running":
             deadline += dt_s
@@ -422,9 +408,10 @@ class Runtime:
             self._heartbeat = now
             lateness = now - deadline
             self.stats.add(lateness * 1e6, dt_us)
-            if lateness > watchdog_s:
-                self.emergency_stop("watchdog", f"loop missed its deadline by {lateness * 1000:.1f} ms (bound "
-                                    f"{watchdog_s * 1000:g} ms)")  # fmt: skip
+            try:
+                self.safety.check_lateness(lateness * 1000.0, self.cpg.t_ms)
+            except SafetyFault as fault:
+                self.emergency_stop(fault.fault.kind, fault.fault.message)
                 break
             self._guarded_step()
         self._flush_block()

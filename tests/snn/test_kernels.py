@@ -92,3 +92,33 @@ def test_muscle_cells_never_spike_and_follow_their_module():
     assert depolarization[:, net.index("flex3")].max() > 4.0
     assert np.abs(depolarization[:, net.index("ext3")]).max() < 0.5  # ... and nothing else
     assert np.abs(depolarization[:, net.index("ext2")]).max() < 0.5
+
+
+def test_step_batch_advances_each_copy_as_advance_alone():
+    from snn import kernels
+
+    net = cpg_ring()
+    colptr, rows, gdata = net.csc
+    m, n = 3, net.n_cells
+    params = np.stack([net.params] * m)
+    params[1, :, 4] *= 1.2  # another membrane capacitance in copy 1
+    state = np.zeros((m, 4, n))
+    state[:, 0] = net.params[:, 6]
+    i_ext = np.zeros((m, n))
+    i_ext[:, net.index("A.E1")] = 4000.0
+    work = np.empty((m, kernels.N_WORK, n))
+    for c in range(m):
+        kernels.prepare_work(params[c], work[c])
+    V, U, X, Y = (np.ascontiguousarray(state[:, r]) for r in range(4))
+    spiked, frac = np.zeros((m, n), dtype=bool), np.zeros((m, n))
+    single = [Simulator(net.with_cells([c.with_params(C=c.C * (1.2 if k == 1 else 1.0)) for c in net.cells]), 0.5)
+              for k in range(m)]  # fmt: skip
+    for step in range(200):
+        if step == 2:
+            i_ext[:] = 0.0
+        kernels.step_batch(V, U, X, Y, params, colptr, rows, np.stack([gdata] * m), i_ext, 0.5, work, spiked, frac)
+        for c in range(m):
+            single[c].step(i_ext[c])
+    for c in range(m):
+        np.testing.assert_array_equal(np.stack([V[c], U[c], X[c], Y[c]]), single[c].state)
+    assert not np.array_equal(V[0], V[1])
