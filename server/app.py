@@ -6,6 +6,7 @@ import time
 from contextlib import asynccontextmanager
 
 from fastapi import FastAPI
+from fastapi.middleware.cors import CORSMiddleware
 
 from hardware.safety import SafetyLimits
 from server.jobs import JobManager
@@ -64,6 +65,11 @@ def create_app(settings: Settings, runtime: Runtime | None = None) -> FastAPI:
                   description="The service on the robot: live neural state, actuator positions, the reversal "
                               "trigger and motion-capture jobs. Websocket schema: docs/api.md.")  # fmt: skip
     app.state.settings = settings
+    # The dashboard's page uploads videos straight to this API (not through the dashboard's websocket), so
+    # its origin may call us; tokens travel in headers, never cookies, so no credentials are allowed.
+    app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins,
+                       allow_origin_regex=settings.dashboard_origin_regex, allow_methods=["GET", "POST", "PUT"],
+                       allow_headers=["Authorization", "Content-Type", "X-Filename"])  # fmt: skip
     for router in (status.router, control.router, stream.router, mocap.router, recordings.router):
         app.include_router(router)
     return app

@@ -129,6 +129,13 @@ class JobManager:
         job["summary"] = json.loads(job["summary"]) if job["summary"] else None
         return job
 
+    def recent(self, limit: int) -> list[dict]:
+        """The newest ``limit`` jobs, newest first, without their summaries."""
+        with self._db() as db:
+            rows = db.execute("SELECT id, status, filename, created, finished, error FROM jobs "
+                              "ORDER BY created DESC LIMIT ?", (limit,)).fetchall()  # fmt: skip
+        return [dict(row) for row in rows]
+
     def result_file(self, job_id: str, name: str) -> Path | None:
         path = self.root / job_id / "result" / name
         return path if path.is_file() else None

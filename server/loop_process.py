@@ -12,16 +12,19 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import sys
 import threading
 import time
 from multiprocessing import shared_memory
 
 import numpy as np
 
-from server.runtime import Frame, Subscription
+from server.runtime import Frame, Subscription, _realtime_priority
 from snn.network import Network
 
 RING_SLOTS = 256
+#: SCHED_FIFO priority of the loop process's helper threads (the loop's own is 50).
+HELPER_PRIORITY = 40
 STATES = ("stopped", "running", "faulted")
 DIRECTIONS = ("forward", "reverse")
 
@@ -30,13 +33,13 @@ class FrameRing:
     """Frames as rows of float64 in shared memory; one writer, any number of readers.
 
     Row layout: seq, step, t_ms, v[n], spiked[n], active[m], active module
-    (-1 none), positions[4], efforts[4], direction, state, x_cm (NaN none), seq.
+    (-1 none), positions[4], efforts[4], direction, state, x_cm (NaN none), markers_cm[6] (NaN none), seq.
     A row is valid when both seq fields agree.
     """
 
     def __init__(self, n_cells: int, n_modules: int, name: str | None = None, slots: int = RING_SLOTS) -> None:
         self.n, self.m, self.slots = n_cells, n_modules, slots
-        self.width = 3 + 2 * n_cells + n_modules + 1 + 8 + 3 + 1
+        self.width = 3 + 2 * n_cells + n_modules + 1 + 8 + 3 + 6 + 1
         size = 8 * (1 + slots * self.width)
         self.shm = shared_memory.SharedMemory(name=name, create=name is None, size=size)
         self.count = np.ndarray((1,), np.int64, self.shm.buf, 0)
@@ -61,6 +64,7 @@ class FrameRing:
         row[base + 9] = DIRECTIONS.index(frame.direction)
         row[base + 10] = STATES.index(frame.state)
         row[base + 11] = np.nan if frame.x_cm is None else frame.x_cm
+        row[base + 12 : base + 18] = np.nan if frame.markers_cm is None else frame.markers_cm.ravel()
         row[-1] = k
         row[0] = k
         self.count[0] = k + 1
@@ -83,6 +87,7 @@ class FrameRing:
                 positions=row[base + 1 : base + 5], efforts=row[base + 5 : base + 9],
                 direction=DIRECTIONS[int(row[base + 9])], state=STATES[int(row[base + 10])],
                 x_cm=None if np.isnan(row[base + 11]) else float(row[base + 11]),
+                markers_cm=None if np.isnan(row[base + 12]) else row[base + 12 : base + 18].reshape(3, 2),
             ))  # fmt: skip
         return frames, end
 
@@ -110,6 +115,13 @@ def _child_main(settings_json: str, conn, ring_name: str, n_cells: int, n_module
     from server.settings import Settings
 
     settings = Settings.model_validate_json(settings_json)
+    if settings.realtime_priority:
+        # Every thread of this process (they inherit it) gets real-time priority below the loop's: a helper
+        # thread preempted by ordinary work while holding the GIL would otherwise stall the loop (priority
+        # inversion; seen as 20-480 ms stalls with Chromium rendering on the machine). A helper that holds the
+        # GIL in Python code is asked to let go after 0.5 ms rather than the default 5 ms.
+        _realtime_priority(HELPER_PRIORITY)
+        sys.setswitchinterval(0.0005)
     runtime = build_runtime(settings, realtime_priority=settings.realtime_priority, cpu=settings.loop_cpu)
     ring = FrameRing(n_cells, n_modules, name=ring_name)
     runtime._subscribers.append(_RingWriter(ring, runtime.network.modules))

@@ -91,6 +91,7 @@ class Frame:
     direction: str
     state: str
     x_cm: float | None
+    markers_cm: np.ndarray | None = None  # (3, 2) ground truth of the simulated robot
 
 
 @dataclass
@@ -380,6 +381,7 @@ class Runtime:
             active=cpg.active.tolist(), active_module=cpg.active_module, positions=self.z.copy(),
             efforts=self.efforts.copy(), direction=cpg.direction, state=self.state,
             x_cm=self.robot.pose.x_cm if self._simulated else None,
+            markers_cm=self.robot.markers_cm() if self._simulated else None,
         )  # fmt: skip
         self._frame_spikes[:] = False
         for sub in list(self._subscribers):

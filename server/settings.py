@@ -44,6 +44,9 @@ class Settings(BaseSettings):
     port: int = Field(8000, ge=1, le=65535)
     dashboard_port: int = Field(8080, ge=1, le=65535)
     dashboard: bool = True
+    #: Browser origins besides the dashboard's (any host on ``dashboard_port``) that may call the API
+    #: from a page, e.g. a dashboard started elsewhere with ``cpgbot dashboard``.
+    cors_origins: list[str] = []
     token: str | None = None
     protect_reads: bool = False
     record_dir: Path | None = None
@@ -92,6 +95,11 @@ class Settings(BaseSettings):
     def k_p(self) -> float:
         """Feedback gain (pA): the setting, or the default for the robot."""
         return self.k_p_pA if self.k_p_pA is not None else (SIM_K_P_PA if self.robot == "sim" else 25.0)
+
+    @property
+    def dashboard_origin_regex(self) -> str:
+        """Origins of the dashboard's pages: any host, on the dashboard's port."""
+        return rf"https?://[^/]+:{self.dashboard_port}"
 
     @property
     def upload_limit_bytes(self) -> int:

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import shutil
 from pathlib import Path
+from typing import Annotated
 
-from fastapi import APIRouter, HTTPException, Request, status
+from fastapi import APIRouter, HTTPException, Query, Request, status
 from fastapi.responses import FileResponse
 
 from mocap.config import MocapError
@@ -83,6 +84,12 @@ async def upload(request: Request, jobs: JobsDep, settings: SettingsDep) -> dict
         raise
     jobs.submit(job_id, final)
     return {"id": job_id, "status": "queued", "url": f"/api/mocap/{job_id}"}
+
+
+@router.get("", dependencies=[ReadAuthorized])
+def recent_jobs(jobs: JobsDep, limit: Annotated[int, Query(ge=1, le=100)] = 20) -> list[dict]:
+    """The newest jobs first: id, status, filename, created, finished, error."""
+    return jobs.recent(limit)
 
 
 @router.get("/{job_id}", dependencies=[ReadAuthorized])

@@ -9,6 +9,7 @@ import asyncio
 import json
 import math
 
+import numpy as np
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
 from server.deps import websocket_allowed
@@ -34,6 +35,7 @@ def frame_message(frame: Frame, spikes: list[int], modules: tuple[str, ...]) -> 
         "direction": frame.direction,
         "state": frame.state,
         "x_cm": None if frame.x_cm is None else round(frame.x_cm, 4),
+        "markers_cm": None if frame.markers_cm is None else np.round(frame.markers_cm, 4).tolist(),
     }, separators=(",", ":"))  # fmt: skip
 
 

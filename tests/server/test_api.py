@@ -10,10 +10,7 @@ import pytest
 import websockets
 from fastapi.testclient import TestClient
 
-from mocap.analysis import fit_speed
-from mocap.render import RenderSettings, render_video
 from server.app import create_app
-from server.closed_loop import marker_trajectories, run_robot
 from server.settings import Settings
 from tests.conftest import REAL_VIDEO
 
@@ -133,6 +130,9 @@ def test_websocket_frame_schema_and_rate_bounds(server):
     assert set(frame["modules"]) == {"A", "B", "C", "D", "rA", "rB", "rC", "rD"}
     for key in ("t_ms", "spikes", "efforts", "direction", "state", "seq"):
         assert key in frame
+    markers = np.array(frame["markers_cm"])  # the simulated robot's markers: rear at the body's x
+    assert markers.shape == (3, 2) and markers[2, 0] == pytest.approx(frame["x_cm"], abs=1e-3)
+    assert markers[0, 0] - markers[2, 0] == pytest.approx(9.0, abs=0.5)
 
     async def too_fast():
         async with websockets.connect(server.url.replace("http", "ws") + "/ws/state?rate_hz=500") as ws:
@@ -141,17 +141,6 @@ def test_websocket_frame_schema_and_rate_bounds(server):
     with pytest.raises(websockets.ConnectionClosed) as info:
         asyncio.run(too_fast())
     assert "rate_hz must lie in 10-100" in str(info.value)
-
-
-@pytest.fixture(scope="module")
-def walk_video(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("upload")
-    t_s = np.arange(30 * 30) / 30.0
-    run = run_robot("reversible", 30_001.0)
-    markers = marker_trajectories(run, t_s)
-    render_video(markers, t_s, folder / "walk.mp4", folder / "walk.csv", RenderSettings())
-    forward = markers.mean(axis=1)[:, 0]
-    return folder / "walk.mp4", fit_speed(t_s, forward - forward[0]).speed_cm_per_min
 
 
 def wait_job(url, job_id, timeout=120):
@@ -181,6 +170,18 @@ def test_raw_streamed_upload_works_too(server, walk_video):
     assert answer.status_code == 202
     job = wait_job(server.url, answer.json()["id"])
     assert job["result"]["summary"]["speed_cm_per_min"] == pytest.approx(truth, rel=0.05)
+    newest = httpx.get(f"{server.url}/api/mocap", params={"limit": 1}).json()
+    assert [j["id"] for j in newest] == [job["id"]] and newest[0]["status"] == "done"
+    assert httpx.get(f"{server.url}/api/mocap", params={"limit": 0}).status_code == 422
+
+
+def test_the_dashboards_pages_may_upload_straight_to_the_api(server):
+    ask = {"Access-Control-Request-Method": "POST", "Access-Control-Request-Headers": "x-filename,content-type"}
+    allowed = httpx.options(f"{server.url}/api/mocap", headers={"Origin": "http://robot.local:8080", **ask})
+    assert allowed.status_code == 200 and allowed.headers["access-control-allow-origin"] == "http://robot.local:8080"
+    assert "access-control-allow-credentials" not in allowed.headers  # tokens travel in headers only
+    other = httpx.options(f"{server.url}/api/mocap", headers={"Origin": "http://evil.example", **ask})
+    assert "access-control-allow-origin" not in other.headers
 
 
 @pytest.mark.parametrize(
