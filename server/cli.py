@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import os
+import subprocess
 import sys
 from enum import StrEnum
 from pathlib import Path
@@ -240,11 +242,74 @@ def serve(
                f"(API docs http://{base}/docs, websocket ws://{base}/ws/state)")  # fmt: skip
     if settings.generated_token:
         typer.echo(f"token (needed for control and uploads): {settings.token}")
+    if settings.dashboard and not _port_free(settings.host, settings.dashboard_port):
+        fail(f"dashboard port {settings.dashboard_port} on {settings.host} is in use; choose another with "
+             "--dashboard-port, or --no-dashboard")  # fmt: skip
+    dashboard = None
     if settings.dashboard:
-        typer.echo("dashboard: not built yet (it lands with the dashboard issue); the API above is complete")
+        dashboard = _start_dashboard(settings)
+        typer.echo(f"dashboard: http://{shown}:{settings.dashboard_port}")
     if settings.record_dir is not None:
         typer.echo(f"recording into {settings.record_dir}")
-    uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level="warning")
+    try:
+        # Open websockets (the dashboard's among them) must not hold a shutdown up: motors stop in lifespan's end.
+        uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level="warning",
+                    timeout_graceful_shutdown=2)  # fmt: skip
+    finally:
+        if dashboard is not None:
+            dashboard.terminate()
+            try:
+                dashboard.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                dashboard.kill()
+
+
+def _port_free(host: str, port: int) -> bool:
+    import socket
+
+    with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET) as probe:
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            probe.bind((host, port))
+        except OSError:
+            return False
+    return True
+
+
+def _start_dashboard(settings) -> subprocess.Popen:
+    """The dashboard in a process of its own (its drawing cannot slow the API); it ends with this one."""
+    api = f"http://127.0.0.1:{settings.port}" if settings.loopback or settings.host in ("0.0.0.0", "::") else (
+        f"http://{settings.host}:{settings.port}")  # fmt: skip
+    env = {**os.environ, "CPGBOT_DASHBOARD_TOKEN": settings.token or ""}
+    command = [sys.executable, "-m", "server.cli", "dashboard", "--server", api, "--host", settings.host,
+               "--port", str(settings.dashboard_port), "--parent-pid", str(os.getpid())]  # fmt: skip
+    return subprocess.Popen(command, env=env)
+
+
+@app.command()
+def dashboard(
+    server: Annotated[str, typer.Option(help="The API server's URL.")] = "http://127.0.0.1:8000",
+    token: Annotated[str | None, typer.Option(envvar="CPGBOT_DASHBOARD_TOKEN",
+                                              help="The server's bearer token, if it needs one.")] = None,
+    host: Annotated[str, typer.Option(help="Address the dashboard binds.")] = "127.0.0.1",
+    port: Annotated[int, typer.Option(help="Dashboard port.")] = 8080,
+    parent_pid: Annotated[int | None, typer.Option(hidden=True, help="Exit when this process is gone.")] = None,
+) -> None:
+    """The browser dashboard (viser) for a running server: live network and robot, controls, uploads."""
+    from urllib.parse import urlsplit
+
+    from web.dashboard import DashboardError, run_dashboard
+
+    parts = urlsplit(server)
+    if parts.scheme not in ("http", "https") or not parts.hostname:
+        fail(f"--server {server!r}: give the API's URL, such as http://127.0.0.1:8000")
+    if not 1 <= port <= 65535:
+        fail(f"--port {port}: use 1-65535")
+    typer.echo(f"cpgbot dashboard for {server}: http://{'localhost' if host == '127.0.0.1' else host}:{port}")
+    try:
+        run_dashboard(server, token or None, host, port, parent_pid)
+    except DashboardError as error:
+        fail(f"dashboard: {error}")
 
 
 def main() -> None:

@@ -21,13 +21,16 @@ def free_port() -> int:
 
 
 class Server:
-    def __init__(self, folder: Path, env: dict | None = None) -> None:
+    def __init__(self, folder: Path, env: dict | None = None, port: int | None = None,
+                 dashboard_port: int | None = None) -> None:  # fmt: skip
         self.folder = folder
-        self.port = free_port()
+        self.port = port or free_port()
         self.url = f"http://127.0.0.1:{self.port}"
-        cmd = [sys.executable, "-m", "server.cli", "serve", "--port", str(self.port), "--no-dashboard",
+        self.dashboard_url = None if dashboard_port is None else f"http://127.0.0.1:{dashboard_port}"
+        dashboard = ["--no-dashboard"] if dashboard_port is None else ["--dashboard-port", str(dashboard_port)]
+        cmd = [sys.executable, "-m", "server.cli", "serve", "--port", str(self.port), *dashboard,
                "--record", str(folder / "recordings"), "--data-dir", str(folder / "data")]  # fmt: skip
-        self.log = open(folder / f"server-{self.port}.log", "w")
+        self.log = open(folder / f"server-{self.port}.log", "a")
         self.proc = subprocess.Popen(cmd, cwd=ROOT, stdout=self.log, stderr=subprocess.STDOUT,
                                      env={**os.environ, **(env or {})})  # fmt: skip
         deadline = time.monotonic() + 60

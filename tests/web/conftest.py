@@ -1,0 +1,50 @@
+"""A headless Debian Chromium driven by Playwright, and a ``cpgbot serve`` with its dashboard."""
+
+import shutil
+import time
+
+import httpx
+import pytest
+
+from tests.server.conftest import Server, free_port
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+                  "--disable-component-update", "--disable-sync", "--no-first-run"]  # fmt: skip
+
+
+@pytest.fixture(scope="session")
+def chromium():
+    from playwright.sync_api import sync_playwright
+
+    if shutil.which(CHROMIUM) is None:
+        pytest.fail(f"{CHROMIUM} is missing: `make test` installs Debian's chromium package")
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_FLAGS)
+        yield browser
+        browser.close()
+
+
+@pytest.fixture(scope="module")
+def served(tmp_path_factory):
+    """The server on the simulated robot with its dashboard, on free loopback ports."""
+    srv = Server(tmp_path_factory.mktemp("dashboard"), dashboard_port=free_port())
+    yield srv
+    srv.stop()
+
+
+def open_dashboard(browser, url, timeout_s=60):
+    """A new page on the dashboard, once it shows the live connection."""
+    deadline = time.monotonic() + timeout_s
+    while True:  # the dashboard's process starts beside the server's and may still be coming up
+        try:
+            if httpx.get(url, timeout=2).status_code == 200:
+                break
+        except httpx.HTTPError:
+            pass
+        assert time.monotonic() < deadline, f"the dashboard at {url} never answered"
+        time.sleep(0.3)
+    page = browser.new_page(viewport={"width": 1600, "height": 1000})
+    page.goto(url)
+    page.get_by_text("Connected to").wait_for(timeout=timeout_s * 1000)
+    return page

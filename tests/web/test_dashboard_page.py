@@ -1,0 +1,126 @@
+"""The dashboard in a real headless Chromium against a real ``cpgbot serve`` on loopback."""
+
+import os
+import re
+import time
+
+import httpx
+import numpy as np
+import pytest
+
+from tests.server.conftest import Server, free_port
+from tests.web.conftest import open_dashboard
+
+pytestmark = [pytest.mark.browser, pytest.mark.slow]
+
+
+def png_pixels(data: bytes) -> np.ndarray:
+    import cv2
+
+    return cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+
+
+def voltage_plots(page):
+    """The uPlot charts of the Network tab after the activity raster: one per module."""
+    return page.locator(".uplot-container").all()[1:5]
+
+
+def test_page_renders_the_robot_and_live_voltages(chromium, served):
+    page = open_dashboard(chromium, served.dashboard_url)
+    canvas = page.locator("canvas").first
+    canvas.wait_for()
+    time.sleep(2.0)
+    scene = png_pixels(canvas.screenshot())
+    assert scene.shape[0] > 200 and scene.std() > 5, "the 3D canvas is blank"
+    magenta = (scene[:, :, 2] > 180) & (scene[:, :, 1] < 80) & (scene[:, :, 0] > 150)
+    assert magenta.sum() > 50, "the robot's magenta markers are not drawn"
+    before = [png_pixels(p.screenshot()) for p in voltage_plots(page)]
+    time.sleep(1.0)
+    after = [png_pixels(p.screenshot()) for p in voltage_plots(page)]
+    assert len(before) == 4
+    changed = [b.shape != a.shape or np.abs(b.astype(int) - a).sum() > 0 for b, a in zip(before, after, strict=True)]
+    assert any(changed), "no voltage plot changed in a second"
+    page.close()
+
+
+def direction_on_page(page) -> str:
+    return re.search(r"Direction:\s*(\w+)", page.inner_text("body")).group(1)
+
+
+def test_stimulus_button_reverses_the_robot(chromium, served):
+    page = open_dashboard(chromium, served.dashboard_url)
+    status = httpx.get(f"{served.url}/api/status").json()
+    deadline = time.monotonic() + 30
+    while status["active_module"] is None and time.monotonic() < deadline:  # the gait has started
+        time.sleep(0.2)
+        status = httpx.get(f"{served.url}/api/status").json()
+    shown = direction_on_page(page)
+    assert shown == status["direction"] == "forward"
+    cycle_s = 40.0  # the simulated robot's closed-loop gait cycle is about 35 s
+    for expected in ("reverse", "forward"):
+        t0 = httpx.get(f"{served.url}/api/status").json()["sim_time_ms"]
+        page.get_by_role("button", name="Aversive stimulus").click()
+        page.wait_for_function("(want) => /Direction:\\s*" + expected + "/.test(document.body.innerText)",
+                               arg=expected, timeout=10_000)  # fmt: skip
+        while (status := httpx.get(f"{served.url}/api/status").json())["direction"] != expected:
+            assert status["sim_time_ms"] - t0 < cycle_s * 1000, "the server did not reverse within a gait cycle"
+            time.sleep(0.1)
+        assert direction_on_page(page) == expected
+    page.close()
+
+
+def test_errors_from_the_server_appear_on_the_page(chromium, served):
+    page = open_dashboard(chromium, served.dashboard_url)
+    page.get_by_role("button", name="Stop").click()
+    page.wait_for_function("() => /State:\\s*stopped/.test(document.body.innerText)", timeout=10_000)
+    page.get_by_role("button", name="Aversive stimulus").click()  # refused while stopped: 409
+    page.get_by_text(re.compile(r"POST /api/stimulus: 409")).wait_for(timeout=10_000)
+    page.get_by_role("button", name="Start").click()
+    page.wait_for_function("() => /State:\\s*running/.test(document.body.innerText)", timeout=10_000)
+    assert httpx.get(f"{served.url}/api/status").json()["state"] == "running"
+    page.close()
+
+
+def test_uploading_a_520_mb_video_shows_its_true_speed(chromium, served, walk_video):
+    video, truth = walk_video
+    big = video.with_name("walk-520mb.mp4")  # the rendered video, then zeros the decoder never reads
+    big.write_bytes(video.read_bytes())
+    os.truncate(big, 520 * 1024 * 1024)
+    page = open_dashboard(chromium, served.dashboard_url)
+    page.get_by_role("tab", name="Motion capture").click()
+    page.locator("#cpgbot-video").set_input_files(str(big))
+    page.locator('.cpgbot-upload-status[data-state="uploaded"]').wait_for(timeout=180_000)
+    page.get_by_text("Forward speed:").wait_for(timeout=120_000)
+    speed = float(re.search(r"Forward speed:\s*([-\d.]+)", page.inner_text("body")).group(1))
+    assert speed == pytest.approx(truth, rel=0.05)
+    assert page.locator('img[alt="marker traces"]').count() == 1
+    assert page.locator('img[alt="forward displacement"]').count() == 1
+    page.close()
+
+
+def test_pages_survive_the_server_going_away_and_coming_back(chromium, tmp_path):
+    api_port, dash_port = free_port(), free_port()
+    import subprocess
+    import sys
+
+    first = Server(tmp_path, port=api_port)
+    dashboard = subprocess.Popen([sys.executable, "-m", "server.cli", "dashboard", "--server", first.url,
+                                  "--port", str(dash_port)], stdout=subprocess.DEVNULL,
+                                 stderr=open(tmp_path / "dashboard.log", "w"))  # fmt: skip
+    try:
+        pages = [open_dashboard(chromium, f"http://127.0.0.1:{dash_port}") for _ in range(2)]
+        first.stop()
+        for page in pages:
+            page.get_by_text("Server unreachable").wait_for(timeout=15_000)
+        second = Server(tmp_path, port=api_port)
+        try:
+            for page in pages:
+                page.get_by_text("Connected to").wait_for(timeout=30_000)
+                page.wait_for_function("() => /frames\\/s/.test(document.body.innerText)", timeout=10_000)
+                assert "Server unreachable" not in page.inner_text("body")
+        finally:
+            second.stop()
+    finally:
+        dashboard.terminate()
+        dashboard.wait(timeout=15)
+    assert dashboard.returncode == 0, (tmp_path / "dashboard.log").read_text()

@@ -1,0 +1,79 @@
+"""The dashboard's data handling, without a browser: history, plot data, scene geometry, API errors."""
+
+import httpx
+import numpy as np
+import pytest
+
+from web import plots
+from web.client import ApiClient, ApiError, History, websocket_url
+from web.robot_scene import actuator_segments, effort_color, front_offsets_cm, pose_from_markers
+from web.upload import upload_html
+
+
+def frame(t_ms, n_cells=6, modules=("A", "B"), spikes=(), active=(False, False), z=(0.5, 0.5, 0.5, 0.5)):
+    return {"t_ms": t_ms, "v": [-60.0 + t_ms / 1000] * n_cells, "spikes": list(spikes),
+            "modules": dict(zip(modules, active, strict=True)), "positions": list(z), "efforts": [0.0] * 4}
+
+
+def test_history_keeps_the_newest_frames_in_order():
+    history = History(n_cells=6, n_modules=2, capacity=50)
+    for k in range(120):
+        history.append(frame(10.0 * k))
+    rows = history.last(80)
+    assert len(rows["t_s"]) == 50  # never more than it holds
+    assert np.all(np.diff(rows["t_s"]) > 0) and rows["t_s"][-1] == pytest.approx(1.19)
+
+
+def test_spikes_show_as_peaks_in_the_voltage_trace():
+    history = History(n_cells=6, n_modules=2)
+    for k in range(10):
+        history.append(frame(10.0 * k, spikes=[1] if k == 4 else []))
+    t, e1, e2, i = plots.voltage_data(history.last(10), [0, 1, 2])
+    assert t[-1] == 0.0 and t[0] == pytest.approx(-0.09)
+    assert e2[4] == plots.SPIKE_PEAK_MV and np.all(np.delete(e2, 4) < -50) and np.all(e1 < -50)
+
+
+def test_a_short_activation_survives_decimation_of_the_raster():
+    history = History(n_cells=6, n_modules=2)
+    n = 6000  # 60 s at 100 Hz: decimated to at most MAX_POINTS
+    for k in range(n):
+        history.append(frame(10.0 * k, active=(k == 3001, k > 3000)))
+    t, a, b = plots.activity_data(history.last(n))
+    assert len(t) <= plots.MAX_POINTS
+    assert a.max() == pytest.approx(1.8) and (a > 1).sum() == 1  # A was active for one frame: still drawn
+    assert b.min() == 0.0 and b.max() == pytest.approx(0.8)
+
+
+def test_scene_geometry_follows_the_actuators():
+    left, right = front_offsets_cm(np.array([1.0, 1.0, 0.0, 0.0]))  # left foot lifted, body bent to the left
+    assert left[0] > 0 and left[1] > 0 and right[0] < 0 and right[1] == 0
+    assert actuator_segments(np.full(4, 0.5)).shape == (4, 2, 3)
+    assert effort_color(0.0) == (150, 150, 150)
+    assert effort_color(1.0)[0] > 200 and effort_color(-1.0)[2] > 200
+    x, y, heading = pose_from_markers([[19.0, 3.0], [19.0, -3.0], [10.0, 0.0]])
+    assert (x, y, heading) == pytest.approx((10.0, 0.0, 0.0))
+
+
+def test_api_errors_name_the_call_and_the_servers_reason():
+    def handler(request):
+        if request.url.path == "/api/stimulus":
+            return httpx.Response(409, json={"detail": "the robot is stopped; start it first"})
+        return httpx.Response(422, json={"detail": [{"loc": ["body", "k_p"], "msg": "must be <= 1000"}]})
+
+    api = ApiClient("http://127.0.0.1:9")
+    api._http = httpx.Client(base_url=api.base_url, transport=httpx.MockTransport(handler))
+    with pytest.raises(ApiError, match="POST /api/stimulus: 409 the robot is stopped"):
+        api.request("POST", "/api/stimulus")
+    with pytest.raises(ApiError, match="k_p: must be <= 1000"):
+        api.request("PUT", "/api/params", json={"k_p": 5000})
+    unreachable = ApiClient("http://127.0.0.1:9", timeout_s=1)
+    with pytest.raises(ApiError, match="did not answer"):
+        unreachable.request("GET", "/api/status")
+
+
+def test_stream_and_upload_address_the_api_with_the_token():
+    assert websocket_url("http://robot.local:8000", "s3cret-token") == (
+        "ws://robot.local:8000/ws/state?rate_hz=100&token=s3cret-token")
+    page = upload_html("http://127.0.0.1:8000", "s3cret-token")
+    assert "/api/mocap" in page and "X-Filename" in page and "s3cret-token" in page
+    assert 'onchange="' in page and "<script" not in page  # viser drops scripts; the handler is an attribute

@@ -1,0 +1,199 @@
+"""The dashboard's side of the server API: REST calls and the reconnecting state stream.
+
+Nothing here touches viser; the dashboard reads snapshots from ``LiveState``
+and never waits on the network in its drawing loop.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from dataclasses import dataclass, field
+from urllib.parse import urlsplit, urlunsplit
+
+import httpx
+import numpy as np
+from websockets.exceptions import ConnectionClosed, InvalidHandshake, InvalidURI
+from websockets.sync.client import connect
+
+#: Frames kept for the plots: 120 s at the stream's 100 Hz.
+HISTORY_FRAMES = 12_000
+STREAM_RATE_HZ = 100
+
+
+class ApiError(Exception):
+    """A refused or failed API call; the text is what the page shows."""
+
+
+@dataclass(frozen=True)
+class NetworkInfo:
+    """The server's network: labels and module names, in the API's order."""
+
+    labels: list[str]
+    types: list[str]
+    modules: list[str]
+
+    def module_cells(self, module: str) -> list[int]:
+        """Indices of the E1, E2 and I cells of a module."""
+        return [self.labels.index(f"{module}.{cell}") for cell in ("E1", "E2", "I")]
+
+
+class ApiClient:
+    """Blocking REST calls to ``base_url`` (``http://host:port``) with an optional bearer token."""
+
+    def __init__(self, base_url: str, token: str | None = None, timeout_s: float = 5.0) -> None:
+        self.base_url = base_url.rstrip("/")
+        self.token = token
+        headers = {"Authorization": f"Bearer {token}"} if token else {}
+        self._http = httpx.Client(base_url=self.base_url, headers=headers, timeout=timeout_s)
+
+    def request(self, method: str, path: str, **kwargs) -> dict | list:
+        """One call; raises ApiError with the server's ``detail`` (or the network's reason)."""
+        try:
+            answer = self._http.request(method, path, **kwargs)
+        except httpx.HTTPError as error:
+            raise ApiError(f"{method} {path}: the server at {self.base_url} did not answer ({error})") from None
+        if answer.status_code >= 400:
+            try:
+                detail = answer.json().get("detail", answer.text)
+            except (ValueError, AttributeError):
+                detail = answer.text
+            if isinstance(detail, list):  # pydantic's list of problems
+                detail = "; ".join(f"{'.'.join(map(str, d.get('loc', [])[1:]))}: {d.get('msg')}" for d in detail)
+            raise ApiError(f"{method} {path}: {answer.status_code} {detail}")
+        return answer.json()
+
+    def get_bytes(self, path: str) -> bytes:
+        try:
+            answer = self._http.get(path)
+            answer.raise_for_status()
+        except httpx.HTTPError as error:
+            raise ApiError(f"GET {path}: {error}") from None
+        return answer.content
+
+    def network(self) -> NetworkInfo:
+        body = self.request("GET", "/api/network")
+        return NetworkInfo(labels=body["labels"], types=body["types"], modules=body["modules"])
+
+    def close(self) -> None:
+        self._http.close()
+
+
+def websocket_url(base_url: str, token: str | None, rate_hz: int = STREAM_RATE_HZ) -> str:
+    """``ws://host:port/ws/state?rate_hz=R`` (with the token when one is given)."""
+    parts = urlsplit(base_url)
+    scheme = "wss" if parts.scheme == "https" else "ws"
+    query = f"rate_hz={rate_hz}" + (f"&token={token}" if token else "")
+    return urlunsplit((scheme, parts.netloc, "/ws/state", query, ""))
+
+
+@dataclass
+class History:
+    """The newest frames as columns of fixed-size ring buffers (one row per frame)."""
+
+    n_cells: int
+    n_modules: int
+    capacity: int = HISTORY_FRAMES
+    count: int = 0
+    t_s: np.ndarray = field(init=False)
+    v: np.ndarray = field(init=False)
+    spiked: np.ndarray = field(init=False)
+    active: np.ndarray = field(init=False)
+    positions: np.ndarray = field(init=False)
+    efforts: np.ndarray = field(init=False)
+
+    def __post_init__(self) -> None:
+        c = self.capacity
+        self.t_s = np.zeros(c)
+        self.v = np.zeros((c, self.n_cells), np.float32)
+        self.spiked = np.zeros((c, self.n_cells), bool)
+        self.active = np.zeros((c, self.n_modules), bool)
+        self.positions = np.zeros((c, 4), np.float32)
+        self.efforts = np.zeros((c, 4), np.float32)
+
+    def append(self, frame: dict) -> None:
+        k = self.count % self.capacity
+        self.t_s[k] = frame["t_ms"] / 1000.0
+        self.v[k] = frame["v"][: self.n_cells]
+        self.spiked[k] = False
+        self.spiked[k, [s for s in frame["spikes"] if s < self.n_cells]] = True
+        self.active[k] = list(frame["modules"].values())[: self.n_modules]
+        self.positions[k] = frame["positions"]
+        self.efforts[k] = frame["efforts"]
+        self.count += 1
+
+    def last(self, n: int) -> dict[str, np.ndarray]:
+        """Copies of the newest ``n`` rows (fewer while filling), oldest first."""
+        n = min(n, self.count, self.capacity)
+        rows = (np.arange(self.count - n, self.count)) % self.capacity
+        return {"t_s": self.t_s[rows], "v": self.v[rows], "spiked": self.spiked[rows], "active": self.active[rows],
+                "positions": self.positions[rows], "efforts": self.efforts[rows]}  # fmt: skip
+
+    def clear(self) -> None:
+        self.count = 0
+
+
+class LiveState:
+    """What the stream thread has seen: the newest frame, the history, and the connection's health."""
+
+    def __init__(self, network: NetworkInfo) -> None:
+        self.lock = threading.Lock()
+        self.network = network
+        self.history = History(len(network.labels), len(network.modules))
+        self.frame: dict | None = None
+        self.frame_time = 0.0  # time.monotonic() of the newest frame
+        self.frames_received = 0
+        self.connected = False
+        self.disconnected_since: float | None = time.time()
+        self.last_error: str | None = None
+
+    def on_frame(self, frame: dict) -> None:
+        with self.lock:
+            if self.frame is not None and frame["t_ms"] < self.frame["t_ms"]:
+                self.history.clear()  # the server restarted: its clock began again
+            self.frame, self.frame_time = frame, time.monotonic()
+            self.history.append(frame)
+            self.frames_received += 1
+            self.connected, self.disconnected_since, self.last_error = True, None, None
+
+    def on_disconnect(self, reason: str) -> None:
+        with self.lock:
+            if self.connected or self.disconnected_since is None:
+                self.disconnected_since = time.time()
+            self.connected, self.last_error = False, reason
+
+
+class StateStream:
+    """A daemon thread that keeps a websocket to ``/ws/state`` open, reconnecting with back-off."""
+
+    def __init__(self, base_url: str, token: str | None, state: LiveState, max_backoff_s: float = 2.0) -> None:
+        self.url = websocket_url(base_url, token)
+        self.state = state
+        self.max_backoff_s = max_backoff_s
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="cpgbot-state-stream", daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5)
+
+    def _run(self) -> None:
+        backoff = 0.2
+        while not self._stop.is_set():
+            try:
+                with connect(self.url, open_timeout=3, close_timeout=1, max_size=2**22) as ws:
+                    backoff = 0.2
+                    while not self._stop.is_set():
+                        try:
+                            text = ws.recv(timeout=1.0)
+                        except TimeoutError:
+                            continue
+                        self.state.on_frame(json.loads(text))
+            except (OSError, ConnectionClosed, InvalidHandshake, InvalidURI, TimeoutError, ValueError) as error:
+                self.state.on_disconnect(f"{type(error).__name__}: {error}" if str(error) else type(error).__name__)
+            self._stop.wait(backoff)
+            backoff = min(self.max_backoff_s, backoff * 2)

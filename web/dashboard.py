@@ -1,0 +1,416 @@
+"""The viser dashboard: the live robot and network, controls, and motion-capture uploads.
+
+Three threads, none of which the others wait on: the state stream (websocket
+frames into ``LiveState``), the API worker (commands from the page and
+polling of status and mocap jobs, over REST), and the drawing loop here,
+which reads snapshots of both and updates the scene and plots at a fixed
+rate. GUI callbacks only queue commands. The GUI is shared: every browser
+open on the dashboard sees the same page.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import queue
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+import viser
+
+from web import plots
+from web.client import ApiClient, ApiError, LiveState, NetworkInfo, StateStream
+from web.robot_scene import RobotScene
+from web.upload import upload_html
+
+SCENE_HZ = 20.0
+PLOT_EVERY = 2  # plots at 10 Hz
+TEXT_EVERY = 5  # texts at 4 Hz
+STATUS_POLL_S = 0.5
+MOCAP_POLL_S = 1.0
+ERROR_SHOWN_S = 20.0
+FRESH_FRAME_S = 0.5
+LATENESS_POINTS = 240
+
+
+class DashboardError(Exception):
+    """The dashboard cannot start (its port is taken)."""
+
+
+@dataclass
+class Command:
+    """One REST call asked for by the page."""
+
+    method: str
+    path: str
+    body: dict | None = None
+
+
+@dataclass
+class MocapView:
+    """What the page shows of the newest mocap job."""
+
+    job_id: str | None = None
+    status: str | None = None
+    filename: str | None = None
+    error: str | None = None
+    summary: dict | None = None
+    images: dict[str, bytes] | None = None
+    version: int = 0
+
+
+class ApiWorker:
+    """Runs the page's commands and polls status and mocap jobs, on its own thread."""
+
+    def __init__(self, api: ApiClient) -> None:
+        self.api = api
+        self.commands: queue.Queue[Command] = queue.Queue(maxsize=32)
+        self.lock = threading.Lock()
+        self.status: dict | None = None
+        self.errors: deque[tuple[float, str]] = deque(maxlen=4)
+        self.lateness: deque[tuple[float, float, float, float]] = deque(maxlen=LATENESS_POINTS)
+        self.mocap = MocapView()
+        self._t0 = time.monotonic()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="cpgbot-api-worker", daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5)
+
+    def submit(self, command: Command) -> None:
+        try:
+            self.commands.put_nowait(command)
+        except queue.Full:
+            self.report(f"{command.method} {command.path}: too many requests waiting; try again")
+
+    def report(self, text: str) -> None:
+        with self.lock:
+            self.errors.append((time.time(), text))
+
+    def _run(self) -> None:
+        next_status = next_mocap = 0.0
+        while not self._stop.is_set():
+            now = time.monotonic()
+            wait = max(0.0, min(next_status, next_mocap) - now)
+            try:
+                command = self.commands.get(timeout=wait)
+            except queue.Empty:
+                command = None
+            if command is not None:
+                try:
+                    answer = self.api.request(command.method, command.path, json=command.body)
+                except ApiError as error:
+                    self.report(str(error))
+                else:
+                    if command.path == "/api/run" and isinstance(answer, dict):
+                        with self.lock:
+                            self.status = answer
+                next_status = 0.0  # show the effect at once
+                continue
+            now = time.monotonic()
+            if now >= next_status:
+                next_status = now + STATUS_POLL_S
+                self._poll_status(now)
+            if now >= next_mocap:
+                next_mocap = now + MOCAP_POLL_S
+                self._poll_mocap()
+
+    def _poll_status(self, now: float) -> None:
+        try:
+            status = self.api.request("GET", "/api/status")
+        except ApiError:
+            with self.lock:
+                self.status = None  # the stream's banner says the server is gone
+            return
+        loop = status.get("loop", {})
+        with self.lock:
+            self.status = status
+            self.lateness.append((now - self._t0, loop.get("lateness_p50_us", 0.0),
+                                  loop.get("lateness_p99_us", 0.0), loop.get("lateness_max_us", 0.0)))  # fmt: skip
+
+    def _poll_mocap(self) -> None:
+        try:
+            jobs = self.api.request("GET", "/api/mocap", params={"limit": 1})
+        except ApiError:
+            return
+        if not jobs:
+            return
+        newest = jobs[0]
+        view = self.mocap
+        if newest["id"] == view.job_id and newest["status"] == view.status:
+            return
+        summary = images = None
+        if newest["status"] == "done":
+            try:
+                job = self.api.request("GET", f"/api/mocap/{newest['id']}")
+                summary = job["result"]["summary"]
+                images = {name: self.api.get_bytes(job["result"]["files"][name])
+                          for name in ("traces.png", "displacement.png")}  # fmt: skip
+            except (ApiError, KeyError, TypeError):
+                return  # try again at the next poll
+        with self.lock:
+            self.mocap = MocapView(newest["id"], newest["status"], newest["filename"], newest["error"], summary,
+                                   images, view.version + 1)  # fmt: skip
+
+
+def _placeholder(options: dict) -> tuple[np.ndarray, ...]:
+    """Two points of zeros until the first frames arrive (uPlot needs at least two)."""
+    return (np.array([-1.0, 0.0]),) + tuple(np.zeros(2) for _ in options["series"][1:])
+
+
+def _png_html(data: bytes, alt: str) -> str:
+    encoded = base64.b64encode(data).decode()
+    return f'<img alt="{alt}" src="data:image/png;base64,{encoded}" style="width: 100%; display: block">'
+
+
+class Dashboard:
+    """The viser server and its page for the API at ``server_url``."""
+
+    def __init__(self, server_url: str, token: str | None = None, host: str = "127.0.0.1", port: int = 8080) -> None:
+        self.server_url = server_url.rstrip("/")
+        self.token = token
+        self.viser = viser.ViserServer(host=host, port=port, label="cpgbot", verbose=False)
+        if self.viser.get_port() != port:  # viser moves to the next free port; a user expects the one asked for
+            taken = self.viser.get_port()
+            self.viser.stop()
+            raise DashboardError(f"port {port} on {host} is in use (the next free one is {taken}); "
+                                 "choose another with --port")  # fmt: skip
+        self.viser.gui.configure_theme(control_width="large", show_share_button=False,
+                                       brand_color=(200, 30, 170))  # fmt: skip
+        self.api = ApiClient(self.server_url, token)
+        self.worker = ApiWorker(ApiClient(self.server_url, token))
+        self.scene = RobotScene(self.viser)
+        self._stop = threading.Event()
+        self._slider_touched = 0.0
+        gui = self.viser.gui
+        self.gui_banner = gui.add_markdown(f"Connecting to the server at {self.server_url} ...")
+        self.stream: StateStream | None = None
+        self.state: LiveState | None = None
+
+    # --- building the page ------------------------------------------------------------------
+
+    def _build(self, network: NetworkInfo) -> None:
+        gui = self.viser.gui
+        with gui.add_folder("Control"):
+            self.gui_state = gui.add_markdown("**Direction:** - · **State:** - · **Active module:** -")
+            self.gui_stimulus = gui.add_button("Aversive stimulus", color="red",
+                                               hint="POST /api/stimulus: reverse the gait")  # fmt: skip
+            self.gui_run = gui.add_button_group("Run", ("Start", "Stop", "Reset"))
+            self.gui_k_p = gui.add_slider("k_p (pA)", min=0.0, max=1000.0, step=5.0, initial_value=150.0,
+                                          hint="Proprioceptive feedback gain")  # fmt: skip
+            self.gui_pwm = gui.add_slider("PWM limit", min=0.0, max=0.5, step=0.01, initial_value=0.3,
+                                          hint="Largest duty cycle of any actuator")  # fmt: skip
+            self.gui_errors = gui.add_markdown("")
+        tabs = gui.add_tab_group()
+        with tabs.add_tab("Network"):
+            options = plots.activity_options(network.modules)
+            self.activity_plot = gui.add_uplot(_placeholder(options), **options,
+                                               title="Module activity", height=170)  # fmt: skip
+            self.voltage_plots = {}
+            for module in network.modules:
+                options = plots.voltage_options(module)
+                self.voltage_plots[module] = gui.add_uplot(_placeholder(options), **options, height=110)
+        with tabs.add_tab("Robot"):
+            options = plots.extension_options()
+            self.extension_plot = gui.add_uplot(_placeholder(options), **options,
+                                                title="Actuator extensions", height=200)  # fmt: skip
+            options = plots.lateness_options()
+            self.lateness_plot = gui.add_uplot(_placeholder(options), **options,
+                                               title="Loop lateness", height=180)  # fmt: skip
+            self.gui_loop = gui.add_markdown("")
+        with tabs.add_tab("Motion capture"):
+            gui.add_html(upload_html(self.server_url, self.token))
+            self.gui_mocap = gui.add_markdown("No video analysed yet.")
+            self.gui_traces = gui.add_html("")
+            self.gui_displacement = gui.add_html("")
+        self._mocap_version = 0
+
+        @self.gui_stimulus.on_click
+        def _(event: viser.GuiEvent) -> None:
+            self.worker.submit(Command("POST", "/api/stimulus", {"kind": "aversive"}))
+
+        @self.gui_run.on_click
+        def _(event: viser.GuiEvent) -> None:
+            self.worker.submit(Command("POST", "/api/run", {"action": self.gui_run.value.lower()}))
+
+        @self.gui_k_p.on_update
+        def _(event: viser.GuiEvent) -> None:
+            if event.client is not None:  # a person moved it, not the status sync below
+                self._slider_touched = time.monotonic()
+                self.worker.submit(Command("PUT", "/api/params", {"k_p": float(self.gui_k_p.value)}))
+
+        @self.gui_pwm.on_update
+        def _(event: viser.GuiEvent) -> None:
+            if event.client is not None:
+                self._slider_touched = time.monotonic()
+                self.worker.submit(Command("PUT", "/api/params", {"pwm_limit": float(self.gui_pwm.value)}))
+
+    # --- the drawing loop ---------------------------------------------------------------------
+
+    def _wait_for_network(self) -> NetworkInfo | None:
+        while not self._stop.is_set():
+            try:
+                return self.api.network()
+            except ApiError as error:
+                self.gui_banner.content = f"⚠ Waiting for the server: {html.escape(str(error))}"
+            self._stop.wait(1.0)
+        return None
+
+    def run(self) -> None:
+        """Serve the page until ``stop()`` (or Ctrl-C)."""
+        network = self._wait_for_network()
+        if network is None:
+            return
+        self.state = LiveState(network)
+        self._build(network)
+        self.stream = StateStream(self.server_url, self.token, self.state)
+        self.stream.start()
+        self.worker.start()
+        period = 1.0 / SCENE_HZ
+        tick, next_time = 0, time.monotonic()
+        last_seq, rate_count, rate_t, rate = None, 0, time.monotonic(), 0.0
+        try:
+            while not self._stop.is_set():
+                next_time += period
+                self._stop.wait(max(0.0, next_time - time.monotonic()))
+                tick += 1
+                with self.state.lock:
+                    frame = self.state.frame
+                    received = self.state.frames_received
+                    plot_rows = self._plot_rows() if tick % PLOT_EVERY == 0 else None
+                if frame is not None and frame["seq"] != last_seq:
+                    last_seq = frame["seq"]
+                    self.scene.update(frame["positions"], frame["efforts"], frame.get("markers_cm"))
+                if plot_rows is not None:
+                    self._update_plots(*plot_rows)
+                if tick % TEXT_EVERY == 0:
+                    now = time.monotonic()
+                    if now - rate_t >= 1.0:
+                        rate, rate_count, rate_t = (received - rate_count) / (now - rate_t), received, now
+                    self._update_texts(frame, rate)
+                if time.monotonic() - next_time > 1.0:
+                    next_time = time.monotonic()  # fell behind (a suspended VM): skip, never burst
+        finally:
+            self.stream.stop()
+            self.worker.stop()
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def close(self) -> None:
+        self.stop()
+        self.viser.stop()
+        self.api.close()
+
+    def _plot_rows(self) -> tuple[dict, dict] | None:
+        history = self.state.history
+        if history.count < 2:
+            return None
+        fast = history.last(int(plots.VOLTAGE_WINDOW_S * 100))
+        slow = history.last(int(plots.SLOW_WINDOW_S * 100))
+        return fast, slow
+
+    def _update_plots(self, fast: dict, slow: dict) -> None:
+        network = self.state.network
+        with self.viser.atomic():
+            for module, plot in self.voltage_plots.items():
+                plot.data = plots.voltage_data(fast, network.module_cells(module))
+            data = plots.activity_data(slow)
+            if len(data[0]) > 1:
+                self.activity_plot.data = data
+                self.extension_plot.data = plots.extension_data(slow)
+
+    def _update_texts(self, frame: dict | None, rate: float) -> None:
+        state = self.state
+        with state.lock:
+            connected, since, reason = state.connected, state.disconnected_since, state.last_error
+        if connected:
+            t = frame["t_ms"] / 1000.0 if frame else 0.0
+            self.gui_banner.content = (f"● Connected to {self.server_url} · {rate:.0f} frames/s · "
+                                       f"model time {t:.1f} s")  # fmt: skip
+        else:
+            when = time.strftime("%H:%M:%S", time.localtime(since)) if since else "?"
+            self.gui_banner.content = (f"⚠ **Server unreachable** since {when}; reconnecting "
+                                       f"({html.escape(reason or 'no answer')})")  # fmt: skip
+        worker = self.worker
+        with worker.lock:
+            status = worker.status
+            errors = [text for t, text in worker.errors if time.time() - t < ERROR_SHOWN_S]
+            lateness = np.array(worker.lateness) if len(worker.lateness) > 1 else None
+            mocap = worker.mocap
+        with state.lock:
+            fresh = frame is not None and time.monotonic() - state.frame_time < FRESH_FRAME_S
+        if connected and (fresh or status is not None):
+            # Frames stop while the loop is stopped: then the polled status speaks for the robot.
+            source = frame if fresh else status
+            run_state = status["state"] if status is not None else frame["state"]
+            fault = (status or {}).get("fault")
+            fault_text = f" · **Fault:** {html.escape(fault['message'])}" if fault else ""
+            self.gui_state.content = (f"**Direction:** {source['direction']} · **State:** {run_state} · "
+                                      f"**Active module:** {source['active_module'] or '-'}{fault_text}")  # fmt: skip
+        elif not connected:
+            self.gui_state.content = "**Direction:** unknown (no connection) · **State:** unknown"
+        self.gui_errors.content = "\n\n".join(f"⚠ {html.escape(e)}" for e in errors)
+        if status is not None and time.monotonic() - self._slider_touched > 3.0:
+            self.gui_k_p.value = float(status["k_p_pA"])
+            self.gui_pwm.value = float(status["pwm_limit"])
+        if status is not None:
+            loop = status["loop"]
+            self.gui_loop.content = (f"dt {loop['dt_ms']} ms · lateness p50 {loop['lateness_p50_us']:.1f} µs, "
+                                     f"p99 {loop['lateness_p99_us']:.1f} µs, max {loop['lateness_max_us']:.0f} µs · "
+                                     f"overruns {loop['overruns']} · {loop.get('scheduling', '')}")  # fmt: skip
+        if lateness is not None:
+            self.lateness_plot.data = (plots.ago(lateness[:, 0]), *(np.ascontiguousarray(lateness[:, i])
+                                                                      for i in range(1, 4)))  # fmt: skip
+        if mocap.version != self._mocap_version:
+            self._mocap_version = mocap.version
+            self._show_mocap(mocap)
+
+    def _show_mocap(self, view: MocapView) -> None:
+        name = html.escape(view.filename or "")
+        if view.status == "done" and view.summary is not None:
+            s = view.summary
+            rows = "\n".join(f"| {seg['direction']} | {seg['start_s']:.1f}-{seg['end_s']:.1f} | "
+                             f"{seg['speed_cm_per_min']:+.3f} |" for seg in s.get("segments", []))  # fmt: skip
+            self.gui_mocap.content = (
+                f"**{name}**: {s['frames']} frames, scale {s['scale_cm_per_px']:.4f} cm/px\n\n"
+                f"**Forward speed: {s['speed_cm_per_min']:.3f} ± {s['speed_stderr']:.3f} cm/min**\n\n"
+                f"| direction | time (s) | speed (cm/min) |\n|---|---|---|\n{rows}"
+            )
+            self.gui_traces.content = _png_html(view.images["traces.png"], "marker traces")
+            self.gui_displacement.content = _png_html(view.images["displacement.png"], "forward displacement")
+        elif view.status == "failed":
+            self.gui_mocap.content = f"**{name}**: analysis failed: {html.escape(view.error or 'unknown error')}"
+        else:
+            self.gui_mocap.content = f"**{name}**: {view.status} ..."
+
+
+def run_dashboard(server_url: str, token: str | None = None, host: str = "127.0.0.1", port: int = 8080,
+                  parent_pid: int | None = None) -> None:  # fmt: skip
+    """Serve the dashboard until Ctrl-C (or until the process ``parent_pid`` is gone)."""
+    import os
+    import signal
+
+    dashboard = Dashboard(server_url, token, host, port)
+    signal.signal(signal.SIGTERM, lambda *_: dashboard.stop())
+    if parent_pid is not None:
+
+        def watch_parent() -> None:
+            while os.getppid() == parent_pid:
+                time.sleep(0.5)
+            dashboard.stop()
+
+        threading.Thread(target=watch_parent, name="cpgbot-parent-watch", daemon=True).start()
+    try:
+        dashboard.run()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        dashboard.close()

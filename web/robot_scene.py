@@ -1,0 +1,129 @@
+"""The robot in the dashboard's 3D scene: ten voxels in two layers, four feet, four actuators.
+
+Units are centimetres, x forward, y left, z up, the rear node at the body's
+origin (as the markers of SPEC section 7). The front-left and front-right
+voxel columns move as the actuators report: actuators 2 and 4 bend the body
+(the front-left column moves forward with ``bend = z2 - z4``, the front-right
+one back), actuators 1 and 3 lift a front foot (``lift = z1 - z3``). Actuator
+i is drawn as a bar between its two attachment points, coloured by its
+effort. On the simulated robot the body follows its reported markers over
+the floor; on the real robot it stays at the origin.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import viser
+
+VOXEL_CM = 3.0
+FOOT_CM = 0.6
+#: Voxel centres of one layer (robot frame, cm): a spine of three and the two front voxels.
+LAYER_XY_CM = np.array([[0.0, 0.0], [3.0, 0.0], [6.0, 0.0], [9.0, 1.5], [9.0, -1.5]])
+FRONT_LEFT, FRONT_RIGHT = 3, 4
+#: Bend's travel of a front column per unit of (z2 - z4), and a foot's lift at full contact (cm).
+SWING_CM = 0.27
+LIFT_CM = 0.8
+LIFT_FULL = 0.5
+MARKER_COLOR = (230, 0, 200)
+VOXEL_COLOR = (215, 220, 228)
+FOOT_COLOR = (70, 70, 80)
+IDLE_RGB = np.array([150, 150, 150])
+EXTEND_RGB = np.array([235, 90, 30])
+CONTRACT_RGB = np.array([40, 110, 235])
+
+
+def effort_color(effort: float) -> tuple[int, int, int]:
+    """Grey at rest, towards orange when extending (effort > 0), towards blue when contracting."""
+    e = float(np.clip(effort, -1.0, 1.0))
+    target = EXTEND_RGB if e > 0 else CONTRACT_RGB
+    rgb = IDLE_RGB + abs(e) * (target - IDLE_RGB)
+    return int(rgb[0]), int(rgb[1]), int(rgb[2])
+
+
+def pose_from_markers(markers_cm) -> tuple[float, float, float]:
+    """Body x, y (cm) and heading (rad) from the markers (front-left, front-right, rear)."""
+    m = np.asarray(markers_cm, float)
+    front = 0.5 * (m[0] + m[1])
+    heading = float(np.arctan2(front[1] - m[2, 1], front[0] - m[2, 0]))
+    return float(m[2, 0]), float(m[2, 1]), heading
+
+
+def front_offsets_cm(z) -> tuple[np.ndarray, np.ndarray]:
+    """Displacement (dx, dz) of the front-left and front-right columns for actuator extensions z."""
+    lift, bend = z[0] - z[2], z[1] - z[3]
+    contact = float(np.clip(lift / LIFT_FULL, -1.0, 1.0))
+    left = np.array([SWING_CM * bend, LIFT_CM * max(contact, 0.0)])
+    right = np.array([-SWING_CM * bend, LIFT_CM * max(-contact, 0.0)])
+    return left, right
+
+
+def actuator_segments(z) -> np.ndarray:
+    """End points (4, 2, 3) of the actuator bars in the robot frame (cm)."""
+    (ldx, ldz), (rdx, rdz) = front_offsets_cm(z)
+    top = FOOT_CM + 2 * VOXEL_CM
+    mid = FOOT_CM + VOXEL_CM
+    return np.array([
+        [[6.0, 1.6, top + 0.3], [9.0 + ldx, 1.6, FOOT_CM + ldz]],   # 1 lifts the left front foot
+        [[3.0, 1.6, mid], [9.0 + ldx, 2.6, mid + ldz]],             # 2 bends: moves the left column
+        [[6.0, -1.6, top + 0.3], [9.0 + rdx, -1.6, FOOT_CM + rdz]],  # 3 lifts the right front foot
+        [[3.0, -1.6, mid], [9.0 + rdx, -2.6, mid + rdz]],           # 4 bends the other way
+    ])  # fmt: skip
+
+
+class RobotScene:
+    """The robot's scene nodes and their update from one frame."""
+
+    def __init__(self, server: viser.ViserServer) -> None:
+        self.server = server
+        scene = server.scene
+        scene.add_grid("/floor", width=80.0, height=40.0, plane="xy", cell_size=1.0, section_size=10.0,
+                       position=(30.0, 0.0, 0.0))  # fmt: skip
+        self.body = scene.add_frame("/robot", show_axes=False)
+        self.voxels = []
+        for layer in range(2):
+            for i, (x, y) in enumerate(LAYER_XY_CM):
+                z = FOOT_CM + (layer + 0.5) * VOXEL_CM
+                handle = scene.add_box(f"/robot/voxel{layer}{i}", dimensions=(0.94 * VOXEL_CM,) * 3,
+                                       color=VOXEL_COLOR, opacity=0.55, position=(x, y, z))  # fmt: skip
+                self.voxels.append((i, handle, np.array([x, y, z])))
+        feet_xy = [(9.0, 1.5), (9.0, -1.5), (0.0, 1.0), (0.0, -1.0)]
+        self.feet = []
+        for k, (x, y) in enumerate(feet_xy):
+            handle = scene.add_box(f"/robot/foot{k}", dimensions=(1.2, 1.2, FOOT_CM), color=FOOT_COLOR,
+                                   position=(x, y, FOOT_CM / 2))  # fmt: skip
+            self.feet.append((k, handle, np.array([x, y, FOOT_CM / 2])))
+        self.actuators = scene.add_line_segments("/robot/actuators", points=actuator_segments(np.full(4, 0.5)),
+                                                 colors=np.tile(IDLE_RGB, (4, 2, 1)).astype(np.uint8),
+                                                 thickness=0.5)  # fmt: skip
+        self.markers = [scene.add_icosphere(f"/markers/{k}", radius=0.45, color=MARKER_COLOR,
+                                            position=(0.0, 0.0, FOOT_CM + 2 * VOXEL_CM + 0.3))
+                        for k in range(3)]  # fmt: skip
+        server.initial_camera.position = (-7.0, -17.0, 13.0)
+        server.initial_camera.look_at = (5.0, 0.0, 2.5)
+        server.initial_camera.up = (0.0, 0.0, 1.0)
+
+    def update(self, positions, efforts, markers_cm) -> None:
+        """Move the front columns and the actuators; place the body at its markers (when given)."""
+        z = np.asarray(positions, float)
+        left, right = front_offsets_cm(z)
+        offsets = {FRONT_LEFT: left, FRONT_RIGHT: right}
+        colors = np.array([[effort_color(e)] * 2 for e in efforts], np.uint8)
+        with self.server.atomic():
+            for i, handle, base in self.voxels:
+                if i in offsets:
+                    dx, dz = offsets[i]
+                    handle.position = (base[0] + dx, base[1], base[2] + dz)
+            for k, handle, base in self.feet:
+                if k < 2:
+                    dx, dz = offsets[FRONT_LEFT if k == 0 else FRONT_RIGHT]
+                    handle.position = (base[0] + dx, base[1], base[2] + dz)
+            self.actuators.points = actuator_segments(z).astype(np.float32)
+            self.actuators.colors = colors
+            if markers_cm is not None:
+                x, y, heading = pose_from_markers(markers_cm)
+                self.body.position = (x, y, 0.0)
+                self.body.wxyz = (np.cos(heading / 2), 0.0, 0.0, np.sin(heading / 2))
+                for k, (mx, my) in enumerate(markers_cm):
+                    self.markers[k].position = (mx, my, self.markers[k].position[2])
+            for marker in self.markers:
+                marker.visible = markers_cm is not None
