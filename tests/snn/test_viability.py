@@ -1,0 +1,69 @@
+"""Poincaré viability of latch modules: the batch classifier against the adaptive reference, and failures."""
+
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+import pytest
+
+from snn.variation import draw
+from snn.viability import OUTCOMES, VIABLE, ModuleBatch, classify, classify_reference
+
+
+def test_nominal_module_is_viable_with_the_reference_period():
+    outcomes, periods = classify(ModuleBatch.nominal(2))
+    outcome, period = classify_reference(ModuleBatch.nominal().params[0])
+    assert list(outcomes) == [VIABLE, VIABLE] and outcome == VIABLE
+    assert periods[0] == pytest.approx(period, abs=0.01) and 40 < period < 45
+
+
+@pytest.mark.parametrize(
+    ("change", "expected"),
+    [
+        ({"G_exc": 10.0}, "no_cycle"),  # too weak to re-excite: falls silent after the set spike
+        ({"G_rst": 12.0}, "self_reset"),  # I fires from the cycle's own drive
+        ({"G_inh": 2.0}, "not_resettable"),  # an I spike cannot break the cycle
+    ],
+)
+def test_each_failure_is_named_alike_by_both_classifiers(change, expected):
+    batch = ModuleBatch.nominal(1)
+    for name, value in change.items():
+        getattr(batch, name)[:] = value
+    outcomes, _ = classify(batch)
+    reference, _ = classify_reference(batch.params[0], **{"G_exc": batch.G_exc[0], "G_inh": batch.G_inh[0],
+                                                          "G_rst": batch.G_rst[0]})  # fmt: skip
+    assert OUTCOMES[outcomes[0]] == expected
+    assert OUTCOMES[reference] == expected
+
+
+def test_a_desynchronized_module_is_chaotic_for_both_classifiers():
+    _, batch = draw("independent", 0.30, 300, seed=1)
+    outcomes, _ = classify(batch)
+    chaotic = np.flatnonzero(outcomes == OUTCOMES.index("chaotic"))
+    assert chaotic.size > 0  # large variations do desynchronize E1 and E2
+    assert OUTCOMES[classify_reference(batch.params[chaotic[0]])[0]] == "chaotic"
+
+
+def _reference(params):
+    return classify_reference(params)[0]
+
+
+@pytest.mark.slow
+def test_batch_classifier_agrees_with_the_reference_on_random_variations():
+    _, batch = draw("independent", 0.10, 400, seed=7)
+    outcomes, _ = classify(batch)
+    with ProcessPoolExecutor(2) as pool:
+        reference = np.array(list(pool.map(_reference, batch.params, chunksize=10)))
+    agreement = np.mean(outcomes == reference)
+    assert agreement >= 0.995, [(k, OUTCOMES[outcomes[k]], OUTCOMES[reference[k]])
+                                for k in np.flatnonzero(outcomes != reference)]  # fmt: skip
+    assert (reference != VIABLE).any() or (outcomes == VIABLE).all()
+
+
+def test_a_chunk_of_samples_is_the_same_drawn_alone_or_with_the_rest():
+    xi_all, all_ = draw("same", 0.1, 30, seed=3)
+    xi_part, part = draw("same", 0.1, 10, seed=3, start=20)
+    assert np.array_equal(xi_all[20:], xi_part) and np.array_equal(all_.params[20:], part.params)
+    assert np.allclose(np.linalg.norm(xi_all[:, 0], axis=1), 1.0)
+    assert np.array_equal(all_.params[:, 0], all_.params[:, 1])  # "same": E2 varies as E1
+    _, one = draw("one", 0.1, 5, seed=3)
+    assert np.array_equal(one.params[:, 1], ModuleBatch.nominal(5).params[:, 1])  # "one": E2 nominal
