@@ -138,6 +138,35 @@ def displacement(result, path: Path) -> None:
     _save(fig, path)
 
 
+def point_cloud(cloud, path: Path, spread: float) -> None:
+    """SPEC figure 'LDA point cloud': variations projected on the discriminant axis and an orthogonal one."""
+    xy = cloud.projection
+    fig, ax = plt.subplots(figsize=(7, 5.5), constrained_layout=True)
+    ax.scatter(*xy[~cloud.viable].T, s=9, color="tab:red", alpha=0.7, label=f"fails ({(~cloud.viable).sum()})")
+    ax.scatter(*xy[cloud.viable].T, s=9, color="tab:blue", alpha=0.6, label=f"viable ({cloud.viable.sum()})")
+    top = list(cloud.axis_weights().items())[:3]
+    ax.set_xlabel("LDA axis (" + ", ".join(f"{w:+.2f} {p}" for p, w in top) + ", ...)")
+    ax.set_ylabel("an orthogonal axis")
+    ax.set_title(f"{len(cloud.viable)} random {spread:.0%} variations of the latch module's excitatory cells")
+    ax.legend(loc="upper left", frameon=False)
+    _save(fig, path)
+
+
+def parameter_variation(runs: list[tuple[str, SimulationResult]], path: Path) -> None:
+    """SPEC figure 'effect of random parameter variation': E1 and E2 voltage, nominal and variants."""
+    fig, axes = plt.subplots(len(runs), 1, sharex=True, figsize=(9, 1.8 * len(runs) + 0.6),
+                             constrained_layout=True, squeeze=False)  # fmt: skip
+    for ax, (title, result) in zip(axes[:, 0], runs, strict=True):
+        for label in ("E1", "E2"):
+            ax.plot(result.t_ms, result.v[:, result.network.index(label)], lw=0.7, color=CELL_COLORS[label],
+                    label=label)  # fmt: skip
+        ax.set_ylabel("v (mV)")
+        ax.set_title(title, fontsize=9, loc="left")
+    axes[0, 0].legend(loc="upper right", ncols=2, frameon=False)
+    axes[-1, 0].set_xlabel("time (ms)")
+    _save(fig, path)
+
+
 def _save(fig, path: Path) -> None:
     path = Path(path)
     tmp = path.with_name(f".{path.stem}.partial{path.suffix}")
@@ -146,4 +175,4 @@ def _save(fig, path: Path) -> None:
     tmp.replace(path)
 
 
-__all__ = ["displacement", "latch_activity", "open_vs_closed", "ring_activity"]
+__all__ = ["displacement", "latch_activity", "open_vs_closed", "parameter_variation", "point_cloud", "ring_activity"]
