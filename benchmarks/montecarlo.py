@@ -1,0 +1,141 @@
+"""Monte Carlo throughput: latch modules classified per second by cpgbot and by Brian2, side by side.
+
+    .venv/bin/python benchmarks/montecarlo.py [--modules 20000] [--brian2-modules 2000] [--agreement 2000]
+
+cpgbot: random 10 % variations (independent variant) on the batch
+classifier with both cores (numba threads), compile excluded; the projected
+time for one million. Brian2 2.9 (its own venv, runtime mode, cython
+target): the same modules as one network of 3 m cells, the same equations,
+step and method, set at t = 0, run for 500 ms, one I spike forced in every
+module, 200 ms more; its spikes are classified with cpgbot's rules (the
+reset test at 500 ms instead of at convergence). Both rates count the
+simulation and the classification. Agreement: the batch classifier against
+the adaptive reference solver on ``--agreement`` variations. Last line JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from brian2_env import brian2_python  # noqa: E402
+
+from snn.cells import PARAM_NAMES  # noqa: E402
+from snn.variation import draw  # noqa: E402
+from snn.viability import (  # noqa: E402
+    DT_MS,
+    OUTCOMES,
+    TRACKER_SIZE,
+    UNDECIDED,
+    VIABLE,
+    classify,
+    classify_reference,
+    new_tracker,
+    track_spike,
+)
+
+SET_MS, AFTER_MS = 500.0, 200.0
+
+
+def brian2_outcomes(i: np.ndarray, t: np.ndarray, m: int) -> np.ndarray:
+    """cpgbot's decision rules on Brian2's spikes of m modules (reset forced at SET_MS)."""
+    out = np.empty(m, dtype=np.int64)
+    order = np.lexsort((t, i // 3))
+    i, t = i[order], t[order]
+    bounds = np.searchsorted(i // 3, np.arange(m + 1))
+    tr = np.zeros(TRACKER_SIZE)
+    for k in range(m):
+        cells, times = i[bounds[k] : bounds[k + 1]] % 3, t[bounds[k] : bounds[k + 1]]
+        new_tracker(tr)
+        outcome = UNDECIDED
+        for cell, ts in zip(cells, times, strict=True):
+            if ts >= SET_MS:
+                break
+            outcome = track_spike(tr, int(cell), float(ts))
+            if outcome != UNDECIDED or tr[0] == 1.0:  # decided, or converged (the reset test follows)
+                break
+        if outcome == UNDECIDED:
+            # Brian2 puts each spike at the end of its step: periods jitter by a step, so convergence is judged
+            # to 2.5 steps there (cpgbot's in-step spike times converge to TOL_MS).
+            e1 = times[(cells == 0) & (times < SET_MS)]
+            periods = np.diff(e1)[-4:]
+            converged = tr[0] == 1.0 or (periods.size == 4 and np.ptp(periods) < 2.5 * DT_MS
+                                         and periods.min() > 5.0)  # fmt: skip
+            if not converged:
+                quiet = times[times < SET_MS]
+                outcome = OUTCOMES.index("no_cycle") if quiet.size == 0 or quiet[-1] < SET_MS - 300 else (
+                    OUTCOMES.index("chaotic"))  # fmt: skip
+            else:
+                late = times[(cells != 2) & (times > SET_MS + AFTER_MS - 100.0)]
+                outcome = VIABLE if late.size == 0 else OUTCOMES.index("not_resettable")
+        out[k] = outcome
+    return out
+
+
+def run_brian2(batch, m: int) -> tuple[float, np.ndarray]:
+    params = batch.params[:m].reshape(-1, len(PARAM_NAMES))
+    pre, post, g = [], [], []
+    for k in range(m):
+        b = 3 * k
+        for (a, c), value in {(0, 1): batch.G_exc[k], (1, 0): batch.G_exc[k], (0, 2): batch.G_rst[k],
+                              (1, 2): batch.G_rst[k], (2, 0): batch.G_inh[k], (2, 1): batch.G_inh[k]}.items():
+            pre.append(b + a), post.append(b + c), g.append(float(value))
+    spec = {"dt_ms": DT_MS, "set_ms": SET_MS, "after_ms": AFTER_MS, "pre": pre, "post": post, "g_nS": g,
+            "params": {name: params[:, j].tolist() for j, name in enumerate(PARAM_NAMES)}}
+    with tempfile.NamedTemporaryFile("w", suffix=".json", delete=False) as f:
+        json.dump(spec, f)
+    peer = Path(__file__).with_name("brian2_latch_peer.py")
+    done = subprocess.run([brian2_python(), peer, f.name], capture_output=True, text=True, check=False)
+    if done.returncode != 0:
+        raise SystemExit(f"Brian2 failed:\n{done.stderr[-3000:]}")
+    result = json.loads(done.stdout.strip().splitlines()[-1])
+    t0 = time.perf_counter()
+    outcomes = brian2_outcomes(np.array(result["i"]), np.array(result["t_ms"]), m)
+    return result["wall_s"] + (time.perf_counter() - t0), outcomes
+
+
+def _reference(params):
+    return classify_reference(params)[0]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--modules", type=int, default=20000)
+    parser.add_argument("--brian2-modules", type=int, default=2000)
+    parser.add_argument("--agreement", type=int, default=2000)
+    args = parser.parse_args()
+    _, batch = draw("independent", 0.10, args.modules, seed=11)
+    classify(draw("independent", 0.10, 8, seed=0)[1])  # compile (or load the cache) outside the timing
+    t0 = time.perf_counter()
+    outcomes, _ = classify(batch)
+    cpgbot_rate = args.modules / (time.perf_counter() - t0)
+    print(f"cpgbot: {cpgbot_rate:.0f} modules/s on both cores (dt {DT_MS} ms), {args.modules} modules, "
+          f"{np.mean(outcomes != VIABLE):.2%} fail; one million in {1e6 / cpgbot_rate / 60:.1f} min")
+    m = min(args.brian2_modules, args.modules)
+    wall, b_outcomes = run_brian2(batch, m)
+    brian2_rate = m / wall
+    print(f"Brian2: {brian2_rate:.0f} modules/s ({m} modules as one network of {3 * m} cells, {wall:.1f} s); "
+          f"its classification agrees with cpgbot's on {np.mean(b_outcomes == outcomes[:m]):.1%}")
+    _, check = draw("independent", 0.10, args.agreement, seed=12)
+    kernel, _ = classify(check)
+    with ProcessPoolExecutor(2) as pool:
+        reference = np.array(list(pool.map(_reference, check.params, chunksize=20)))
+    agreement = float(np.mean(kernel == reference))
+    print(f"agreement with the adaptive reference on {args.agreement} random 10 % variations: {agreement:.2%}")
+    print(f"ratio cpgbot / Brian2: {cpgbot_rate / brian2_rate:.1f}x")
+    print(json.dumps({"cpgbot_modules_per_s": round(cpgbot_rate, 1), "brian2_modules_per_s": round(brian2_rate, 2),
+                      "ratio": round(cpgbot_rate / brian2_rate, 2), "projected_1e6_s": round(1e6 / cpgbot_rate, 1),
+                      "agreement_with_reference": agreement}))  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
