@@ -45,6 +45,7 @@ bench: $(VENV)/.installed-bench
 	$(BIN)/python benchmarks/realtime.py
 	$(BIN)/python benchmarks/mocap.py
 	$(BIN)/python benchmarks/server_load.py
+	$(BIN)/python benchmarks/montecarlo.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache
