@@ -410,6 +410,22 @@ def lda(
     typer.echo(f"{summary['failures']} of {samples} fail; LDA axis dominated by {top}; wrote {out}")
 
 
+@app.command("figures")
+def figures_command(
+    out: Annotated[Path, typer.Option(help="Folder for the PNG figures.")],
+) -> None:
+    """Every figure of SPEC section 9 the offline tools can draw, from fresh simulations (a few minutes)."""
+    from rich.console import Console
+
+    from server.figure_set import draw_all
+
+    if out.exists() and not out.is_dir():
+        fail(f"--out {out} exists and is not a folder")
+    with Console(stderr=True).status("drawing ...") as status:
+        paths = draw_all(out, progress=lambda name: status.update(f"drawing {name} ..."))
+    typer.echo("wrote " + ", ".join(str(p) for p in paths))
+
+
 def main() -> None:
     app()
 

@@ -113,3 +113,14 @@ def test_lda_names_the_dominant_parameters(tmp_path):
     assert all(abs(a) >= abs(b) for a, b in zip(weights, weights[1:], strict=False))  # sorted by magnitude
     assert summary["failures"] > 0 and summary["viable"] > 0 and summary["lda_accuracy"] > 0.8
     assert (tmp_path / "lda" / "pointcloud.png").read_bytes()[:4] == b"\x89PNG"
+
+
+@pytest.mark.slow
+def test_figures_draws_every_offline_figure(tmp_path):
+    from server.figure_set import NAMES
+
+    done = cpgbot("figures", "--out", tmp_path / "figs", timeout=600)
+    assert done.returncode == 0, done.stderr
+    for name in NAMES:
+        data = (tmp_path / "figs" / name).read_bytes()
+        assert data[:4] == b"\x89PNG" and len(data) > 10_000, name
