@@ -160,6 +160,127 @@ def advance(v, u, x, y, params, colptr, rows, gdata, i_ext, dt, work, spiked, sp
     return n_spikes
 
 
+@njit(cache=True)
+def prepare_work_lanes(params, work):
+    """``prepare_work`` for lanes: params (N_PARAMS, n, L), work (N_WORK, n, L)."""
+    for i in range(params.shape[1]):
+        for lane in range(params.shape[2]):
+            work[6, i, lane] = 1.0 / params[_CAP, i, lane]
+            work[7, i, lane] = 1.0 / params[_TAU, i, lane]
+
+
+@njit(cache=True, inline="always")
+def _drive_lanes(colptr, rows, gdata, params, xs, work):
+    # synaptic_drive with lanes innermost: the same sums in the same order for every lane.
+    n = colptr.shape[0] - 1
+    n_lanes = xs.shape[1]
+    for i in range(n):
+        for lane in range(n_lanes):
+            work[0, i, lane] = 0.0
+            work[1, i, lane] = 0.0
+    for j in range(n):
+        for p in range(colptr[j], colptr[j + 1]):
+            i = rows[p]
+            for lane in range(n_lanes):
+                g = gdata[p, lane] * xs[j, lane]
+                work[0, i, lane] += g
+                work[1, i, lane] += g * params[_VN, j, lane]
+
+
+@njit(cache=True)
+def advance_lanes(v, u, x, y, params, colptr, rows, gdata, dt, work, spiked, spike_frac):
+    """``advance`` for L copies of one topology in lockstep, without external current; lanes innermost.
+
+    Shapes: v, u, x, y, spiked, spike_frac (n, L); params (N_PARAMS, n, L);
+    gdata (nnz, L); work (N_WORK, n, L) filled by ``prepare_work_lanes``.
+    Each lane gets exactly what ``advance`` computes for it alone (the same
+    operations in the same order; tested bit for bit), but the loops over
+    lanes are straight-line code that the compiler vectorizes. The rare
+    in-step spike is finished lane by lane afterwards.
+    """
+    n, n_lanes = v.shape
+    half = 0.5 * dt
+    _drive_lanes(colptr, rows, gdata, params, x, work)
+    for i in range(n):
+        for lane in range(n_lanes):
+            vi = v[i, lane]
+            ui = u[i, lane]
+            current = work[1, i, lane] - vi * work[0, i, lane] + 0.0
+            vr = params[_VR, i, lane]
+            work[2, i, lane] = vi + half * (params[_K, i, lane] * (vi - vr) * (vi - params[_VT, i, lane]) - ui
+                                            + current) * work[6, i, lane]  # fmt: skip
+            work[3, i, lane] = ui + half * params[_A, i, lane] * (params[_B, i, lane] * (vi - vr) - ui)
+            work[4, i, lane] = x[i, lane] + half * y[i, lane] * work[7, i, lane]
+            work[5, i, lane] = y[i, lane] - half * (2.0 * y[i, lane] + x[i, lane]) * work[7, i, lane]
+    _drive_lanes(colptr, rows, gdata, params, work[4], work)  # from x at the half step
+    for i in range(n):
+        # Branch-free: the full step for every lane; the old state goes to work rows 2-5 for the fix-up.
+        for lane in range(n_lanes):
+            vr = params[_VR, i, lane]
+            vm = work[2, i, lane]
+            um = work[3, i, lane]
+            xm = work[4, i, lane]
+            ym = work[5, i, lane]
+            current = work[1, i, lane] - vm * work[0, i, lane] + 0.0
+            v0 = v[i, lane]
+            u0 = u[i, lane]
+            x0 = x[i, lane]
+            y0 = y[i, lane]
+            v1 = v0 + dt * (params[_K, i, lane] * (vm - vr) * (vm - params[_VT, i, lane]) - um
+                            + current) * work[6, i, lane]  # fmt: skip
+            v[i, lane] = v1
+            u[i, lane] = u0 + dt * params[_A, i, lane] * (params[_B, i, lane] * (vm - vr) - um)
+            x[i, lane] = x0 + dt * ym * work[7, i, lane]
+            y[i, lane] = y0 - dt * (2.0 * ym + xm) * work[7, i, lane]
+            work[2, i, lane] = v0
+            work[3, i, lane] = u0
+            work[4, i, lane] = x0
+            work[5, i, lane] = y0
+            spiked[i, lane] = v1 >= params[_VP, i, lane]
+            spike_frac[i, lane] = 0.0
+        for lane in range(n_lanes):
+            if not spiked[i, lane]:
+                continue
+            # As advance: the crossing, the spike rule, the rest of the step from the reset state.
+            v0 = work[2, i, lane]
+            u0 = work[3, i, lane]
+            x0 = work[4, i, lane]
+            y0 = work[5, i, lane]
+            v1 = v[i, lane]
+            u1 = u[i, lane]
+            x1 = x[i, lane]
+            y1 = y[i, lane]
+            theta = (params[_VP, i, lane] - v0) / (v1 - v0)
+            if theta < 0.0:
+                theta = 0.0
+            k = params[_K, i, lane]
+            vr = params[_VR, i, lane]
+            vt = params[_VT, i, lane]
+            a = params[_A, i, lane]
+            b = params[_B, i, lane]
+            inv_cap = work[6, i, lane]
+            inv_tau = work[7, i, lane]
+            gx = work[0, i, lane]
+            gxv = work[1, i, lane]
+            vs = params[_C, i, lane]
+            us = u0 + theta * (u1 - u0) + params[_D, i, lane]
+            xs = x0 + theta * (x1 - x0)
+            ys = y0 + theta * (y1 - y0) + 1.0
+            rest = (1.0 - theta) * dt
+            hr = 0.5 * rest
+            cur = gxv - vs * gx + 0.0
+            vq = vs + hr * (k * (vs - vr) * (vs - vt) - us + cur) * inv_cap
+            uq = us + hr * a * (b * (vs - vr) - us)
+            xq = xs + hr * ys * inv_tau
+            yq = ys - hr * (2.0 * ys + xs) * inv_tau
+            cur = gxv - vq * gx + 0.0
+            v[i, lane] = vs + rest * (k * (vq - vr) * (vq - vt) - uq + cur) * inv_cap
+            u[i, lane] = us + rest * a * (b * (vq - vr) - uq)
+            x[i, lane] = xs + rest * yq * inv_tau
+            y[i, lane] = ys - rest * (2.0 * yq + xq) * inv_tau
+            spike_frac[i, lane] = theta
+
+
 @njit(cache=True, inline="always")
 def _external_current(step, bias, pulse_cell, pulse_start, pulse_stop, pulse_amp, out):
     for i in range(out.shape[0]):

@@ -27,12 +27,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from numba import njit, prange
 
 from snn.cells import LTS, N_PARAMS, PARAM_NAMES, RS, CellType, ModelError
 from snn.circuits import G_EXC, G_INH, G_RST, latch
-from snn.kernels import N_WORK, advance, prepare_work
+from snn.kernels import N_WORK, advance, advance_lanes, prepare_work
 
 OUTCOMES = ("viable", "no_cycle", "fast", "self_reset", "chaotic", "not_resettable")
 VIABLE, NO_CYCLE, FAST, SELF_RESET, CHAOTIC, NOT_RESETTABLE = range(6)
@@ -189,6 +190,110 @@ def classify_batch_kernel(params, colptr, rows, gdata, dt, outcomes, periods):
         periods[c] = tr[_PERIOD]
 
 
+#: Modules advanced together by the lockstep classifier (the compiler vectorizes over them).
+LANES = 64
+
+
+@njit(cache=True)
+def _load_lane(c, lane, params_all, gdata_all, p, g, v, u, x, y, work, tr):
+    n = p.shape[1]
+    for i in range(n):
+        for j in range(N_PARAMS):
+            p[j, i, lane] = params_all[c, i, j]
+        work[6, i, lane] = 1.0 / p[4, i, lane]
+        work[7, i, lane] = 1.0 / p[10, i, lane]
+        v[i, lane] = p[6, i, lane]
+        u[i, lane] = 0.0
+        x[i, lane] = 0.0
+        y[i, lane] = 0.0
+    for k in range(g.shape[0]):
+        g[k, lane] = gdata_all[c, k]
+    v[E1, lane] = p[2, E1, lane]  # the set spike at t = 0
+    u[E1, lane] += p[3, E1, lane]
+    y[E1, lane] += 1.0
+    new_tracker(tr)
+
+
+@njit(cache=True)
+def _classify_range(params_all, colptr, rows, gdata_all, dt, outcomes, periods, lo, hi):
+    """Modules lo..hi through LANES lanes in lockstep; a decided module's lane takes the next one at once."""
+    n = params_all.shape[1]
+    p = np.zeros((N_PARAMS, n, LANES))
+    g = np.zeros((gdata_all.shape[1], LANES))
+    v = np.zeros((n, LANES))
+    u = np.zeros((n, LANES))
+    x = np.zeros((n, LANES))
+    y = np.zeros((n, LANES))
+    work = np.zeros((N_WORK, n, LANES))
+    spiked = np.zeros((n, LANES), dtype=np.bool_)
+    frac = np.zeros((n, LANES))
+    trackers = np.zeros((LANES, TRACKER_SIZE))
+    module = np.full(LANES, -1, dtype=np.int64)
+    steps = np.zeros(LANES, dtype=np.int64)
+    order = np.zeros(n, dtype=np.int64)
+    following = lo
+    for lane in range(LANES):
+        if following < hi:
+            module[lane] = following
+            _load_lane(following, lane, params_all, gdata_all, p, g, v, u, x, y, work, trackers[lane])
+            following += 1
+        else:
+            # An idle lane repeats a real module so that it computes finite numbers; its result is ignored.
+            _load_lane(lo, lane, params_all, gdata_all, p, g, v, u, x, y, work, trackers[lane])
+    active = min(LANES, hi - lo)
+    while active > 0:
+        advance_lanes(v, u, x, y, p, colptr, rows, g, dt, work, spiked, frac)
+        for lane in range(LANES):
+            c = module[lane]
+            if c < 0:
+                continue
+            tr = trackers[lane]
+            t0 = steps[lane] * dt
+            steps[lane] += 1
+            count = 0
+            for i in range(n):
+                if spiked[i, lane]:
+                    order[count] = i
+                    count += 1
+            for a in range(count):
+                for b in range(a + 1, count):
+                    if frac[order[b], lane] < frac[order[a], lane]:
+                        order[a], order[b] = order[b], order[a]
+            outcome = UNDECIDED
+            for a in range(count):
+                cell = order[a]
+                outcome = track_spike(tr, cell, t0 + frac[cell, lane] * dt)
+                if outcome != UNDECIDED:
+                    break
+            if outcome == UNDECIDED:
+                if tr[_RESET_NOW] == 1.0:
+                    tr[_RESET_NOW] = 0.0
+                    v[INH, lane] = p[2, INH, lane]
+                    u[INH, lane] += p[3, INH, lane]
+                    y[INH, lane] += 1.0
+                outcome = track_time(tr, steps[lane] * dt)
+            if outcome != UNDECIDED:
+                outcomes[c] = outcome
+                periods[c] = tr[_PERIOD]
+                steps[lane] = 0
+                if following < hi:
+                    module[lane] = following
+                    _load_lane(following, lane, params_all, gdata_all, p, g, v, u, x, y, work, tr)
+                    following += 1
+                else:
+                    module[lane] = -1
+                    active -= 1
+
+
+@njit(parallel=True, cache=True)
+def classify_lanes_kernel(params, colptr, rows, gdata, dt, block, outcomes, periods):
+    """The batch classifier: blocks of ``block`` modules in parallel, each block through lockstep lanes."""
+    m = params.shape[0]
+    n_blocks = (m + block - 1) // block
+    for b in prange(n_blocks):
+        _classify_range(params, colptr, rows, gdata, dt, outcomes, periods, b * block, min(m, (b + 1) * block))
+
+
 @dataclass(frozen=True)
 class ModuleBatch:
     """Cell parameters (m, 3, N_PARAMS) of E1, E2, I and the conductances G_exc, G_inh, G_rst (m,) in nS."""
@@ -235,7 +340,9 @@ def classify(batch: ModuleBatch, dt_ms: float = DT_MS) -> tuple[np.ndarray, np.n
     params = np.ascontiguousarray(batch.params, dtype=np.float64)
     outcomes = np.empty(len(batch), dtype=np.int64)
     periods = np.empty(len(batch))
-    classify_batch_kernel(params, colptr, rows, np.ascontiguousarray(batch.gdata()), float(dt_ms), outcomes,
+    # A few blocks per thread balance the load; long blocks keep the lanes full (a block's tail runs part-empty).
+    block = int(np.clip(np.ceil(len(batch) / (4 * numba.get_num_threads())), 2 * LANES, 8192))
+    classify_lanes_kernel(params, colptr, rows, np.ascontiguousarray(batch.gdata()), float(dt_ms), block, outcomes,
                           periods)  # fmt: skip
     return outcomes, periods
 

@@ -122,3 +122,39 @@ def test_step_batch_advances_each_copy_as_advance_alone():
     for c in range(m):
         np.testing.assert_array_equal(np.stack([V[c], U[c], X[c], Y[c]]), single[c].state)
     assert not np.array_equal(V[0], V[1])
+
+
+def test_lockstep_lanes_advance_each_copy_bit_for_bit_as_advance():
+    from snn import kernels
+    from snn.variation import draw
+
+    net = latch()
+    colptr, rows, _ = net.csc
+    _, batch = draw("independent", 0.2, 16, seed=2)  # 16 different modules, one per lane
+    gdata = batch.gdata()
+    lanes_p = np.ascontiguousarray(np.transpose(batch.params, (2, 1, 0)))  # (N_PARAMS, n, L)
+    lanes_g = np.ascontiguousarray(gdata.T)
+    state = np.zeros((16, 4, 3))
+    state[:, 0] = batch.params[:, :, 6]
+    state[:, 0, 0], state[:, 1, 0], state[:, 3, 0] = batch.params[:, 0, 2], batch.params[:, 0, 3], 1.0  # set spike
+    v, u, x, y = (np.ascontiguousarray(state[:, r].T) for r in range(4))
+    work = np.zeros((kernels.N_WORK, 3, 16))
+    kernels.prepare_work_lanes(lanes_p, work)
+    spiked, frac = np.zeros((3, 16), dtype=bool), np.zeros((3, 16))
+    singles = [state[c].copy() for c in range(16)]
+    single_work = [np.zeros((kernels.N_WORK, 3)) for _ in range(16)]
+    for c in range(16):
+        kernels.prepare_work(batch.params[c], single_work[c])
+    spikes = 0
+    for _ in range(10_000):  # 200 ms at 0.02 ms: many spikes, in-step resets included
+        kernels.advance_lanes(v, u, x, y, lanes_p, colptr, rows, lanes_g, 0.02, work, spiked, frac)
+        for c in range(16):
+            s = singles[c]
+            sp, fr = np.zeros(3, dtype=bool), np.zeros(3)
+            kernels.advance(s[0], s[1], s[2], s[3], batch.params[c], colptr, rows, gdata[c], np.zeros(3), 0.02,
+                            single_work[c], sp, fr)  # fmt: skip
+            assert np.array_equal(sp, spiked[:, c]) and np.array_equal(fr, frac[:, c])
+        spikes += spiked.sum()
+    for c in range(16):
+        np.testing.assert_array_equal(np.stack([v[:, c], u[:, c], x[:, c], y[:, c]]), singles[c])
+    assert spikes > 80  # in-step resets exercised in many lanes

@@ -67,3 +67,18 @@ def test_a_chunk_of_samples_is_the_same_drawn_alone_or_with_the_rest():
     assert np.array_equal(all_.params[:, 0], all_.params[:, 1])  # "same": E2 varies as E1
     _, one = draw("one", 0.1, 5, seed=3)
     assert np.array_equal(one.params[:, 1], ModuleBatch.nominal(5).params[:, 1])  # "one": E2 nominal
+
+
+def test_lockstep_classifier_equals_the_one_module_kernel_loop():
+    from snn.circuits import latch
+    from snn.viability import TRACKER_SIZE, classify_one
+
+    _, batch = draw("independent", 0.30, 300, seed=5)  # every outcome appears at 30 %
+    outcomes, periods = classify(batch)
+    colptr, rows, _ = latch().csc
+    gdata = batch.gdata()
+    for k in range(len(batch)):
+        tr = np.zeros(TRACKER_SIZE)
+        assert classify_one(np.ascontiguousarray(batch.params[k]), colptr, rows, gdata[k], 0.02, tr) == outcomes[k]
+        assert tr[2] == periods[k]  # the period slot, bit for bit
+    assert len(set(outcomes)) >= 5
