@@ -30,6 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from brian2_env import brian2_python  # noqa: E402
 
 from snn.cells import PARAM_NAMES  # noqa: E402
+from snn.circuits import latch  # noqa: E402
 from snn.variation import draw  # noqa: E402
 from snn.viability import (  # noqa: E402
     DT_MS,
@@ -83,12 +84,11 @@ def brian2_outcomes(i: np.ndarray, t: np.ndarray, m: int) -> np.ndarray:
 
 def run_brian2(batch, m: int) -> tuple[float, np.ndarray]:
     params = batch.params[:m].reshape(-1, len(PARAM_NAMES))
-    pre, post, g = [], [], []
-    for k in range(m):
-        b = 3 * k
-        for (a, c), value in {(0, 1): batch.G_exc[k], (1, 0): batch.G_exc[k], (0, 2): batch.G_rst[k],
-                              (1, 2): batch.G_rst[k], (2, 0): batch.G_inh[k], (2, 1): batch.G_inh[k]}.items():
-            pre.append(b + a), post.append(b + c), g.append(float(value))
+    colptr, rows, _ = latch().csc
+    pre_one = np.repeat(np.arange(3), np.diff(colptr))  # each synapse's presynaptic cell, in csc order
+    offsets = 3 * np.arange(m)[:, None]
+    pre, post = (pre_one + offsets).ravel().tolist(), (rows + offsets).ravel().tolist()
+    g = batch.gdata()[:m].ravel().tolist()
     spec = {"dt_ms": DT_MS, "set_ms": SET_MS, "after_ms": AFTER_MS, "pre": pre, "post": post, "g_nS": g,
             "params": {name: params[:, j].tolist() for j, name in enumerate(PARAM_NAMES)}}
     with tempfile.NamedTemporaryFile("w", suffix=".json", delete=False) as f:

@@ -48,29 +48,22 @@ def _open_vs_closed(tmp: Path) -> None:
 
 
 def _variation(tmp: Path) -> None:
-    from snn.cells import PARAM_NAMES, CellType
+    from snn.cells import CellType
     from snn.circuits import latch
-    from snn.simulator import simulate
+    from snn.simulator import kick, simulate
     from snn.variation import draw
     from snn.viability import OUTCOMES, classify
 
     base = latch()
     _, batch = draw("independent", 0.10, 3, seed=4)
     outcomes, periods = classify(batch)
-    runs = [("nominal", simulate(base, 400.0, 0.05, [_set_kick()]))]
+    set_spike = [kick("E1", 10.0)]
+    runs = [("nominal", simulate(base, 400.0, 0.05, set_spike))]
     for k in range(3):
-        cells = [CellType(f"{label}*", **dict(zip(PARAM_NAMES, map(float, batch.params[k, i]), strict=True)))
-                 for i, label in enumerate(base.labels)]  # fmt: skip
+        cells = [CellType.from_row(f"{label}*", row) for label, row in zip(base.labels, batch.params[k], strict=True)]
         verdict = OUTCOMES[outcomes[k]] + (f", period {periods[k]:.1f} ms" if periods[k] > 0 else "")
-        runs.append((f"variant {k + 1} (10 %): {verdict}", simulate(base.with_cells(cells), 400.0, 0.05,
-                                                                     [_set_kick()])))  # fmt: skip
+        runs.append((f"variant {k + 1} (10 %): {verdict}", simulate(base.with_cells(cells), 400.0, 0.05, set_spike)))
     figures.parameter_variation(runs, tmp / "parameter-variation.png")
-
-
-def _set_kick():
-    from snn.simulator import kick
-
-    return kick("E1", 10.0)
 
 
 def _pointcloud(tmp: Path) -> None:

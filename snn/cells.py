@@ -75,6 +75,11 @@ class CellType:
         """True when the synaptic reversal potential depolarizes a resting cell."""
         return self.Vn > self.Vr
 
+    @staticmethod
+    def from_row(name: str, row) -> CellType:
+        """A cell type from one row of parameters in ``PARAM_NAMES`` order (checked as any other)."""
+        return CellType(name, **{k: float(v) for k, v in zip(PARAM_NAMES, row, strict=True)})
+
     def as_row(self) -> np.ndarray:
         """The parameters as one row in ``PARAM_NAMES`` order, shape (N_PARAMS,)."""
         return np.array([getattr(self, name) for name in PARAM_NAMES], dtype=np.float64)

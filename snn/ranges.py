@@ -118,7 +118,7 @@ def significant(value: float, digits: int = 3) -> float:
 
 def parameter_ranges(parameters=PARAMETERS, dt_ms: float = DT_MS, progress=None) -> list[Range]:
     """The range of every parameter (bounds to 3 significant digits)."""
-    if not _viable("a", np.array([NOMINAL["a"]]), dt_ms)[0]:
+    if classify(ModuleBatch.nominal(1), dt_ms)[0][0] != VIABLE:
         raise RuntimeError("the nominal module is not viable: the classifier or the parameters are wrong")
     out = []
     for name in parameters:

@@ -18,8 +18,9 @@ spiking limit cycle. The module is then viable when
 
 The rules live in one small state machine (``track_spike``/``track_time``)
 that both classifiers feed with spike times: the batch classifier on the
-fixed-step kernel (``advance``, spike times refined within the step; each
-module stops as soon as its fate is clear) and the single-module one on the
+fixed-step kernel (``advance_lanes``, spike times refined within the step;
+each module stops as soon as its fate is clear; ``classify_one`` is the same
+loop for one module on ``advance``) and the single-module one on the
 adaptive reference solver.
 """
 
@@ -31,7 +32,7 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-from snn.cells import LTS, N_PARAMS, PARAM_NAMES, RS, CellType, ModelError
+from snn.cells import LTS, N_PARAMS, RS, CellType, ModelError
 from snn.circuits import G_EXC, G_INH, G_RST, latch
 from snn.kernels import N_WORK, advance, advance_lanes, prepare_work
 
@@ -138,6 +139,14 @@ def _spike_rule(v, u, y, params, cell):
 
 
 @njit(cache=True)
+def _spike_rule_lane(v, u, y, p, cell, lane):
+    # _spike_rule for one lane of the lockstep layout (params (N_PARAMS, n, L)).
+    v[cell, lane] = p[2, cell, lane]
+    u[cell, lane] += p[3, cell, lane]
+    y[cell, lane] += 1.0
+
+
+@njit(cache=True)
 def classify_one(params, colptr, rows, gdata, dt, tr):
     """Classify one module on the fixed-step kernel; returns the outcome (``tr`` holds period and returns)."""
     n = params.shape[0]
@@ -181,15 +190,6 @@ def classify_one(params, colptr, rows, gdata, dt, tr):
             return outcome
 
 
-@njit(parallel=True, cache=True)
-def classify_batch_kernel(params, colptr, rows, gdata, dt, outcomes, periods):
-    """``classify_one`` for m modules in parallel: params (m, 3, N_PARAMS), gdata (m, nnz)."""
-    for c in prange(params.shape[0]):
-        tr = np.zeros(TRACKER_SIZE)
-        outcomes[c] = classify_one(params[c], colptr, rows, gdata[c], dt, tr)
-        periods[c] = tr[_PERIOD]
-
-
 #: Modules advanced together by the lockstep classifier (the compiler vectorizes over them).
 LANES = 64
 
@@ -208,9 +208,7 @@ def _load_lane(c, lane, params_all, gdata_all, p, g, v, u, x, y, work, tr):
         y[i, lane] = 0.0
     for k in range(g.shape[0]):
         g[k, lane] = gdata_all[c, k]
-    v[E1, lane] = p[2, E1, lane]  # the set spike at t = 0
-    u[E1, lane] += p[3, E1, lane]
-    y[E1, lane] += 1.0
+    _spike_rule_lane(v, u, y, p, E1, lane)  # the set spike at t = 0
     new_tracker(tr)
 
 
@@ -268,9 +266,7 @@ def _classify_range(params_all, colptr, rows, gdata_all, dt, outcomes, periods, 
             if outcome == UNDECIDED:
                 if tr[_RESET_NOW] == 1.0:
                     tr[_RESET_NOW] = 0.0
-                    v[INH, lane] = p[2, INH, lane]
-                    u[INH, lane] += p[3, INH, lane]
-                    y[INH, lane] += 1.0
+                    _spike_rule_lane(v, u, y, p, INH, lane)
                 outcome = track_time(tr, steps[lane] * dt)
             if outcome != UNDECIDED:
                 outcomes[c] = outcome
@@ -313,15 +309,9 @@ class ModuleBatch:
 
     def gdata(self) -> np.ndarray:
         """Conductances (m, nnz) in the order of the latch network's compressed columns."""
-        network = latch()
-        colptr, rows, _ = network.csc
-        value = {(0, 1): self.G_exc, (1, 0): self.G_exc, (0, 2): self.G_rst, (1, 2): self.G_rst,
-                 (2, 0): self.G_inh, (2, 1): self.G_inh}  # (pre, post) -> nS  # fmt: skip
-        out = np.empty((len(self), rows.size))
-        for pre in range(3):
-            for k in range(colptr[pre], colptr[pre + 1]):
-                out[:, k] = value[(pre, int(rows[k]))]
-        return out
+        # Which synapse is which comes from the circuit itself: built with the codes 1, 2, 3 as conductances.
+        codes = latch(G_exc=1.0, G_inh=2.0, G_rst=3.0).csc[2].astype(np.int64) - 1
+        return np.column_stack([self.G_exc, self.G_inh, self.G_rst])[:, codes]
 
     def check(self) -> None:
         m = len(self)
@@ -354,18 +344,10 @@ def classify_reference(params: np.ndarray, G_exc: float = G_EXC, G_inh: float = 
 
     Returns the outcome code and the converged period (ms; -1 when none).
     """
-    from snn.network import NetworkBuilder
     from snn.reference import reference_simulate
 
-    builder = NetworkBuilder("latch")
-    rows = np.asarray(params, float)
-    cells = [CellType(name, **{k: float(v) for k, v in zip(PARAM_NAMES, row, strict=True)})
-             for name, row in zip(("E1", "E2", "I"), rows, strict=True)]  # fmt: skip
-    labels = [builder.add(name, cell) for name, cell in zip(("E1", "E2", "I"), cells, strict=True)]
-    for (pre, post), g in {(0, 1): G_exc, (1, 0): G_exc, (0, 2): G_rst, (1, 2): G_rst, (2, 0): G_inh,
-                           (2, 1): G_inh}.items():  # fmt: skip
-        builder.connect(labels[pre], labels[post], g)
-    network = builder.build()
+    base = latch(G_exc=G_exc, G_inh=G_inh, G_rst=G_rst)
+    network = base.with_cells([CellType.from_row(label, row) for label, row in zip(base.labels, params, strict=True)])
     p = network.params
     state = np.zeros((4, 3))
     state[0] = p[:, 6]

@@ -331,6 +331,7 @@ class Dashboard:
         state = self.state
         with state.lock:
             connected, since, reason = state.connected, state.disconnected_since, state.last_error
+            fresh = frame is not None and time.monotonic() - state.frame_time < FRESH_FRAME_S
         if connected:
             t = frame["t_ms"] / 1000.0 if frame else 0.0
             self.gui_banner.content = (f"● Connected to {self.server_url} · {rate:.0f} frames/s · "
@@ -345,8 +346,6 @@ class Dashboard:
             errors = [text for t, text in worker.errors if time.time() - t < ERROR_SHOWN_S]
             lateness = np.array(worker.lateness) if len(worker.lateness) > 1 else None
             mocap = worker.mocap
-        with state.lock:
-            fresh = frame is not None and time.monotonic() - state.frame_time < FRESH_FRAME_S
         if connected and (fresh or status is not None):
             # Frames stop while the loop is stopped: then the polled status speaks for the robot.
             source = frame if fresh else status

@@ -20,6 +20,14 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def answers(url: str) -> bool:
+    """True when ``url`` answers 200 (a server that is up)."""
+    try:
+        return httpx.get(url, timeout=2).status_code == 200
+    except httpx.HTTPError:
+        return False
+
+
 class Server:
     def __init__(self, folder: Path, env: dict | None = None, port: int | None = None,
                  dashboard_port: int | None = None) -> None:  # fmt: skip
@@ -34,12 +42,7 @@ class Server:
         self.proc = subprocess.Popen(cmd, cwd=ROOT, stdout=self.log, stderr=subprocess.STDOUT,
                                      env={**os.environ, **(env or {})})  # fmt: skip
         deadline = time.monotonic() + 60
-        while True:
-            try:
-                if httpx.get(f"{self.url}/api/status", timeout=1).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
+        while not answers(f"{self.url}/api/status"):
             if self.proc.poll() is not None or time.monotonic() > deadline:
                 raise RuntimeError((folder / f"server-{self.port}.log").read_text())
             time.sleep(0.2)

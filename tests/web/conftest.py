@@ -3,10 +3,9 @@
 import shutil
 import time
 
-import httpx
 import pytest
 
-from tests.server.conftest import Server, free_port
+from tests.server.conftest import Server, answers, free_port
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
@@ -36,12 +35,7 @@ def served(tmp_path_factory):
 def open_dashboard(browser, url, timeout_s=60):
     """A new page on the dashboard, once it shows the live connection."""
     deadline = time.monotonic() + timeout_s
-    while True:  # the dashboard's process starts beside the server's and may still be coming up
-        try:
-            if httpx.get(url, timeout=2).status_code == 200:
-                break
-        except httpx.HTTPError:
-            pass
+    while not answers(url):  # the dashboard's process starts beside the server's and may still be coming up
         assert time.monotonic() < deadline, f"the dashboard at {url} never answered"
         time.sleep(0.3)
     page = browser.new_page(viewport={"width": 1600, "height": 1000})
