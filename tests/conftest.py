@@ -12,8 +12,8 @@ def _numpy_errors_raise():
         yield
 
 
-#: The real camera footage shipped beside the repository (../shared/data/real).
-REAL_VIDEO = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "real" / "ball.mp4"
+#: Real camera footage (no markers in it), kept in the repository: see tests/data/real/README.md.
+REAL_VIDEO = Path(__file__).resolve().parent / "data" / "real" / "ball.mp4"
 
 
 @pytest.fixture(scope="session")
