@@ -160,125 +160,199 @@ def advance(v, u, x, y, params, colptr, rows, gdata, i_ext, dt, work, spiked, sp
     return n_spikes
 
 
-@njit(cache=True)
-def prepare_work_lanes(params, work):
-    """``prepare_work`` for lanes: params (N_PARAMS, n, L), work (N_WORK, n, L)."""
-    for i in range(params.shape[1]):
-        for lane in range(params.shape[2]):
-            work[6, i, lane] = 1.0 / params[_CAP, i, lane]
-            work[7, i, lane] = 1.0 / params[_TAU, i, lane]
+#: Copies of one topology advanced in lockstep by ``advance_lanes`` (the compiler vectorizes over them).
+LANES = 64
+# A lane block is one flat float64 array: for each cell, for each field, LANES values (one per copy). Fields
+# are the state, the midpoint scratch, 1/C and 1/tau, the spike flag and fraction, then the parameters in
+# PARAM_NAMES order. With LANES and the field count fixed at compile time, every field of a cell lies a known
+# distance from the others, so the compiler can prove the loops over lanes free of aliasing and vectorize
+# them. Inside the kernel offsets are unsigned: a signed index gets numba's negative-index wraparound, which
+# turns each contiguous vector load into a gather.
+LANE_V, LANE_U, LANE_X, LANE_Y = 0, 1, 2, 3
+_L_VM, _L_UM, _L_XM, _L_YM, _L_INV_C, _L_INV_TAU = range(4, 10)
+LANE_SPIKED, LANE_FRAC = 10, 11
+_L_PARAMS = 12
+LANE_FIELDS = _L_PARAMS + 11
+_U = np.uint64
+# Unsigned offsets (values) of each field from its cell's first value, and of each parameter from the first.
+_V, _U_, _X, _Y, _VM, _UM, _XM, _YM, _INV_C, _INV_TAU, _SPK, _FRAC = (_U(f * LANES) for f in range(_L_PARAMS))
+_P, _PA, _PB, _PC, _PD, _PK, _PVR, _PVT, _PVP, _PVN = (_U(f * LANES) for f in (
+    _L_PARAMS, _A, _B, _C, _D, _K, _VR, _VT, _VP, _VN))
+_NL = _U(LANES)
 
 
 @njit(cache=True, inline="always")
-def _drive_lanes(colptr, rows, gdata, params, xs, work):
-    # synaptic_drive with lanes innermost: the same sums in the same order for every lane.
-    n = colptr.shape[0] - 1
-    n_lanes = xs.shape[1]
-    for i in range(n):
-        for lane in range(n_lanes):
-            work[0, i, lane] = 0.0
-            work[1, i, lane] = 0.0
-    for j in range(n):
-        for p in range(colptr[j], colptr[j + 1]):
-            i = rows[p]
-            for lane in range(n_lanes):
-                g = gdata[p, lane] * xs[j, lane]
-                work[0, i, lane] += g
-                work[1, i, lane] += g * params[_VN, j, lane]
+def lane_at(cell, field):
+    """Offset of lane 0 of (cell, field) in a lane block: the value of lane l is ``block[lane_at(cell, field) + l]``."""
+    return (cell * LANE_FIELDS + field) * LANES
+
+
+@njit(cache=True, inline="always")
+def _cell_at(cell):
+    return _U(cell) * _U(LANE_FIELDS * LANES)
 
 
 @njit(cache=True)
-def advance_lanes(v, u, x, y, params, colptr, rows, gdata, dt, work, spiked, spike_frac):
-    """``advance`` for L copies of one topology in lockstep, without external current; lanes innermost.
+def new_lanes(n):
+    """An empty lane block for ``n`` cells (fill each lane with ``load_lane``) and its synaptic scratch."""
+    return np.zeros(n * LANE_FIELDS * LANES), np.zeros(2 * n * LANES)
 
-    Shapes: v, u, x, y, spiked, spike_frac (n, L); params (N_PARAMS, n, L);
-    gdata (nnz, L); work (N_WORK, n, L) filled by ``prepare_work_lanes``.
-    Each lane gets exactly what ``advance`` computes for it alone (the same
-    operations in the same order; tested bit for bit), but the loops over
-    lanes are straight-line code that the compiler vectorizes. The rare
-    in-step spike is finished lane by lane afterwards.
+
+@njit(cache=True)
+def load_lane(block, lane, params):
+    """Put one copy (params (n, N_PARAMS)) at rest into ``lane``: v = Vr, u = x = y = 0."""
+    for i in range(params.shape[0]):
+        for j in range(params.shape[1]):
+            block[lane_at(i, _L_PARAMS + j) + lane] = params[i, j]
+        block[lane_at(i, _L_INV_C) + lane] = 1.0 / params[i, _CAP]
+        block[lane_at(i, _L_INV_TAU) + lane] = 1.0 / params[i, _TAU]
+        block[lane_at(i, LANE_V) + lane] = params[i, _VR]
+        for field in (LANE_U, LANE_X, LANE_Y, LANE_SPIKED, LANE_FRAC):
+            block[lane_at(i, field) + lane] = 0.0
+
+
+@njit(cache=True)
+def spike_lane(block, cell, lane):
+    """The spike rule of SPEC section 1 applied now to one cell of one lane (a forced spike)."""
+    block[lane_at(cell, LANE_V) + lane] = block[lane_at(cell, _L_PARAMS + _C) + lane]
+    block[lane_at(cell, LANE_U) + lane] += block[lane_at(cell, _L_PARAMS + _D) + lane]
+    block[lane_at(cell, LANE_Y) + lane] += 1.0
+
+
+@njit(cache=True, inline="always")
+def _drive_lanes(block, drive, gdata, colptr, rows, x_field):
+    # synaptic_drive for every lane, the same sums in the same order, into drive: per cell LANES summed
+    # conductances (nS), then LANES sums of g x Vn_pre (nS mV). A separate array, so that its writes cannot alias
+    # the block's reads (synapse p of lane l is gdata[p * LANES + l]).
+    drive[:] = 0.0
+    for j in range(colptr.shape[0] - 1):
+        xj = _cell_at(j) + x_field
+        vn = _cell_at(j) + _P + _PVN
+        for p in range(colptr[j], colptr[j + 1]):
+            gx = _U(2 * LANES) * _U(rows[p])
+            gxv = gx + _NL
+            gp = _U(p) * _NL
+            for lane in range(_NL):
+                g = gdata[gp + lane] * block[xj + lane]
+                drive[gx + lane] += g
+                drive[gxv + lane] += g * block[vn + lane]
+
+
+@njit(cache=True)
+def advance_lanes(block, drive, gdata, colptr, rows, dt):
+    """``advance`` for LANES copies of one topology in lockstep (no external current); returns the spike count.
+
+    ``block`` and ``drive`` come from ``new_lanes`` (each lane filled by
+    ``load_lane``), ``gdata`` (nnz * LANES,) holds the conductances in nS,
+    synapse p of lane l at ``p * LANES + l``. Each lane gets exactly what
+    ``advance`` computes for it alone (the same operations in the same
+    order; tested bit for bit); afterwards the fields LANE_SPIKED (1.0 or
+    0.0) and LANE_FRAC say which cells spiked and where in the step. The rare
+    in-step spike is finished lane by lane after the vectorized full step.
     """
-    n, n_lanes = v.shape
+    n = colptr.shape[0] - 1
     half = 0.5 * dt
-    _drive_lanes(colptr, rows, gdata, params, x, work)
+    _drive_lanes(block, drive, gdata, colptr, rows, _X)
     for i in range(n):
-        for lane in range(n_lanes):
-            vi = v[i, lane]
-            ui = u[i, lane]
-            current = work[1, i, lane] - vi * work[0, i, lane] + 0.0
-            vr = params[_VR, i, lane]
-            work[2, i, lane] = vi + half * (params[_K, i, lane] * (vi - vr) * (vi - params[_VT, i, lane]) - ui
-                                            + current) * work[6, i, lane]  # fmt: skip
-            work[3, i, lane] = ui + half * params[_A, i, lane] * (params[_B, i, lane] * (vi - vr) - ui)
-            work[4, i, lane] = x[i, lane] + half * y[i, lane] * work[7, i, lane]
-            work[5, i, lane] = y[i, lane] - half * (2.0 * y[i, lane] + x[i, lane]) * work[7, i, lane]
-    _drive_lanes(colptr, rows, gdata, params, work[4], work)  # from x at the half step
+        o = _cell_at(i)
+        p = o + _P
+        d = _U(2 * LANES) * _U(i)
+        for lane in range(_NL):
+            vi = block[o + _V + lane]
+            ui = block[o + _U_ + lane]
+            xi = block[o + _X + lane]
+            yi = block[o + _Y + lane]
+            inv_tau = block[o + _INV_TAU + lane]
+            vr = block[p + _PVR + lane]
+            current = drive[d + _NL + lane] - vi * drive[d + lane] + 0.0
+            block[o + _VM + lane] = vi + half * (block[p + _PK + lane] * (vi - vr) * (vi - block[p + _PVT + lane])
+                                                 - ui + current) * block[o + _INV_C + lane]  # fmt: skip
+            block[o + _UM + lane] = ui + half * block[p + _PA + lane] * (block[p + _PB + lane] * (vi - vr) - ui)
+            block[o + _XM + lane] = xi + half * yi * inv_tau
+            block[o + _YM + lane] = yi - half * (2.0 * yi + xi) * inv_tau
+    _drive_lanes(block, drive, gdata, colptr, rows, _XM)  # from x at the half step
+    n_spikes = 0
     for i in range(n):
-        # Branch-free: the full step for every lane; the old state goes to work rows 2-5 for the fix-up.
-        for lane in range(n_lanes):
-            vr = params[_VR, i, lane]
-            vm = work[2, i, lane]
-            um = work[3, i, lane]
-            xm = work[4, i, lane]
-            ym = work[5, i, lane]
-            current = work[1, i, lane] - vm * work[0, i, lane] + 0.0
-            v0 = v[i, lane]
-            u0 = u[i, lane]
-            x0 = x[i, lane]
-            y0 = y[i, lane]
-            v1 = v0 + dt * (params[_K, i, lane] * (vm - vr) * (vm - params[_VT, i, lane]) - um
-                            + current) * work[6, i, lane]  # fmt: skip
-            v[i, lane] = v1
-            u[i, lane] = u0 + dt * params[_A, i, lane] * (params[_B, i, lane] * (vm - vr) - um)
-            x[i, lane] = x0 + dt * ym * work[7, i, lane]
-            y[i, lane] = y0 - dt * (2.0 * ym + xm) * work[7, i, lane]
-            work[2, i, lane] = v0
-            work[3, i, lane] = u0
-            work[4, i, lane] = x0
-            work[5, i, lane] = y0
-            spiked[i, lane] = v1 >= params[_VP, i, lane]
-            spike_frac[i, lane] = 0.0
-        for lane in range(n_lanes):
-            if not spiked[i, lane]:
-                continue
-            # As advance: the crossing, the spike rule, the rest of the step from the reset state.
-            v0 = work[2, i, lane]
-            u0 = work[3, i, lane]
-            x0 = work[4, i, lane]
-            y0 = work[5, i, lane]
-            v1 = v[i, lane]
-            u1 = u[i, lane]
-            x1 = x[i, lane]
-            y1 = y[i, lane]
-            theta = (params[_VP, i, lane] - v0) / (v1 - v0)
-            if theta < 0.0:
-                theta = 0.0
-            k = params[_K, i, lane]
-            vr = params[_VR, i, lane]
-            vt = params[_VT, i, lane]
-            a = params[_A, i, lane]
-            b = params[_B, i, lane]
-            inv_cap = work[6, i, lane]
-            inv_tau = work[7, i, lane]
-            gx = work[0, i, lane]
-            gxv = work[1, i, lane]
-            vs = params[_C, i, lane]
-            us = u0 + theta * (u1 - u0) + params[_D, i, lane]
-            xs = x0 + theta * (x1 - x0)
-            ys = y0 + theta * (y1 - y0) + 1.0
-            rest = (1.0 - theta) * dt
-            hr = 0.5 * rest
-            cur = gxv - vs * gx + 0.0
-            vq = vs + hr * (k * (vs - vr) * (vs - vt) - us + cur) * inv_cap
-            uq = us + hr * a * (b * (vs - vr) - us)
-            xq = xs + hr * ys * inv_tau
-            yq = ys - hr * (2.0 * ys + xs) * inv_tau
-            cur = gxv - vq * gx + 0.0
-            v[i, lane] = vs + rest * (k * (vq - vr) * (vq - vt) - uq + cur) * inv_cap
-            u[i, lane] = us + rest * a * (b * (vq - vr) - uq)
-            x[i, lane] = xs + rest * yq * inv_tau
-            y[i, lane] = ys - rest * (2.0 * yq + xq) * inv_tau
-            spike_frac[i, lane] = theta
+        o = _cell_at(i)
+        p = o + _P
+        d = _U(2 * LANES) * _U(i)
+        spikes = 0
+        # Branch-free: the full step for every lane; the old state goes to the midpoint fields for the fix-up.
+        for lane in range(_NL):
+            vr = block[p + _PVR + lane]
+            inv_tau = block[o + _INV_TAU + lane]
+            vm = block[o + _VM + lane]
+            um = block[o + _UM + lane]
+            xm = block[o + _XM + lane]
+            ym = block[o + _YM + lane]
+            current = drive[d + _NL + lane] - vm * drive[d + lane] + 0.0
+            v0 = block[o + _V + lane]
+            u0 = block[o + _U_ + lane]
+            x0 = block[o + _X + lane]
+            y0 = block[o + _Y + lane]
+            v1 = v0 + dt * (block[p + _PK + lane] * (vm - vr) * (vm - block[p + _PVT + lane]) - um
+                            + current) * block[o + _INV_C + lane]  # fmt: skip
+            block[o + _V + lane] = v1
+            block[o + _U_ + lane] = u0 + dt * block[p + _PA + lane] * (block[p + _PB + lane] * (vm - vr) - um)
+            block[o + _X + lane] = x0 + dt * ym * inv_tau
+            block[o + _Y + lane] = y0 - dt * (2.0 * ym + xm) * inv_tau
+            block[o + _VM + lane] = v0
+            block[o + _UM + lane] = u0
+            block[o + _XM + lane] = x0
+            block[o + _YM + lane] = y0
+            spiked = v1 >= block[p + _PVP + lane]
+            block[o + _SPK + lane] = 1.0 if spiked else 0.0
+            block[o + _FRAC + lane] = 0.0
+            spikes += 1 if spiked else 0
+        if spikes > 0:
+            _finish_spikes(block, drive, o, p, d, dt)
+        n_spikes += spikes
+    return n_spikes
+
+
+@njit(cache=True, inline="always")
+def _finish_spikes(block, drive, o, p, d, dt):
+    # As advance: the crossing, the spike rule, the rest of the step from the reset state (the cell at o).
+    for lane in range(_NL):
+        if block[o + _SPK + lane] == 0.0:
+            continue
+        v0 = block[o + _VM + lane]
+        u0 = block[o + _UM + lane]
+        x0 = block[o + _XM + lane]
+        y0 = block[o + _YM + lane]
+        v1 = block[o + _V + lane]
+        u1 = block[o + _U_ + lane]
+        x1 = block[o + _X + lane]
+        y1 = block[o + _Y + lane]
+        theta = (block[p + _PVP + lane] - v0) / (v1 - v0)
+        if theta < 0.0:
+            theta = 0.0
+        k = block[p + _PK + lane]
+        vr = block[p + _PVR + lane]
+        vt = block[p + _PVT + lane]
+        a = block[p + _PA + lane]
+        b = block[p + _PB + lane]
+        inv_cap = block[o + _INV_C + lane]
+        inv_tau = block[o + _INV_TAU + lane]
+        gx = drive[d + lane]
+        gxv = drive[d + _NL + lane]
+        vs = block[p + _PC + lane]
+        us = u0 + theta * (u1 - u0) + block[p + _PD + lane]
+        xs = x0 + theta * (x1 - x0)
+        ys = y0 + theta * (y1 - y0) + 1.0
+        rest = (1.0 - theta) * dt
+        hr = 0.5 * rest
+        cur = gxv - vs * gx + 0.0
+        vq = vs + hr * (k * (vs - vr) * (vs - vt) - us + cur) * inv_cap
+        uq = us + hr * a * (b * (vs - vr) - us)
+        xq = xs + hr * ys * inv_tau
+        yq = ys - hr * (2.0 * ys + xs) * inv_tau
+        cur = gxv - vq * gx + 0.0
+        block[o + _V + lane] = vs + rest * (k * (vq - vr) * (vq - vt) - uq + cur) * inv_cap
+        block[o + _U_ + lane] = us + rest * a * (b * (vq - vr) - uq)
+        block[o + _X + lane] = xs + rest * yq * inv_tau
+        block[o + _Y + lane] = ys - rest * (2.0 * yq + xq) * inv_tau
+        block[o + _FRAC + lane] = theta
 
 
 @njit(cache=True, inline="always")

@@ -34,7 +34,19 @@ from numba import njit, prange
 
 from snn.cells import LTS, N_PARAMS, RS, CellType, ModelError
 from snn.circuits import G_EXC, G_INH, G_RST, latch
-from snn.kernels import N_WORK, advance, advance_lanes, prepare_work
+from snn.kernels import (
+    LANE_FRAC,
+    LANE_SPIKED,
+    LANES,
+    N_WORK,
+    advance,
+    advance_lanes,
+    lane_at,
+    load_lane,
+    new_lanes,
+    prepare_work,
+    spike_lane,
+)
 
 OUTCOMES = ("viable", "no_cycle", "fast", "self_reset", "chaotic", "not_resettable")
 VIABLE, NO_CYCLE, FAST, SELF_RESET, CHAOTIC, NOT_RESETTABLE = range(6)
@@ -139,14 +151,6 @@ def _spike_rule(v, u, y, params, cell):
 
 
 @njit(cache=True)
-def _spike_rule_lane(v, u, y, p, cell, lane):
-    # _spike_rule for one lane of the lockstep layout (params (N_PARAMS, n, L)).
-    v[cell, lane] = p[2, cell, lane]
-    u[cell, lane] += p[3, cell, lane]
-    y[cell, lane] += 1.0
-
-
-@njit(cache=True)
 def classify_one(params, colptr, rows, gdata, dt, tr):
     """Classify one module on the fixed-step kernel; returns the outcome (``tr`` holds period and returns)."""
     n = params.shape[0]
@@ -190,95 +194,108 @@ def classify_one(params, colptr, rows, gdata, dt, tr):
             return outcome
 
 
-#: Modules advanced together by the lockstep classifier (the compiler vectorizes over them).
-LANES = 64
+@njit(cache=True)
+def time_decision_after(tr):
+    """The time (ms) before which ``track_time`` cannot decide: nothing to check until then unless a spike comes."""
+    if tr[_PHASE] == 0.0:
+        return min(tr[_T_E] + SILENCE_MS, MAX_MS)
+    return min(max(tr[_T_E], tr[_T_RESET]) + QUIET_MS, tr[_T_RESET] + RESET_LIMIT_MS)
 
 
 @njit(cache=True)
-def _load_lane(c, lane, params_all, gdata_all, p, g, v, u, x, y, work, tr):
-    n = p.shape[1]
-    for i in range(n):
-        for j in range(N_PARAMS):
-            p[j, i, lane] = params_all[c, i, j]
-        work[6, i, lane] = 1.0 / p[4, i, lane]
-        work[7, i, lane] = 1.0 / p[10, i, lane]
-        v[i, lane] = p[6, i, lane]
-        u[i, lane] = 0.0
-        x[i, lane] = 0.0
-        y[i, lane] = 0.0
-    for k in range(g.shape[0]):
-        g[k, lane] = gdata_all[c, k]
-    _spike_rule_lane(v, u, y, p, E1, lane)  # the set spike at t = 0
+def _load_lane(c, lane, params_all, gdata_all, block, gdata, tr):
+    load_lane(block, lane, params_all[c])
+    for k in range(gdata_all.shape[1]):
+        gdata[k * LANES + lane] = gdata_all[c, k]
+    spike_lane(block, E1, lane)  # the set spike at t = 0
     new_tracker(tr)
 
 
 @njit(cache=True)
+def _lane_spikes(block, n, lane, order):
+    # The cells of a lane that spiked in the last step, in time order (rarely more than one); their count.
+    count = 0
+    for i in range(n):
+        if block[lane_at(i, LANE_SPIKED) + lane] != 0.0:
+            order[count] = i
+            count += 1
+    for a in range(count):
+        for b in range(a + 1, count):
+            if block[lane_at(order[b], LANE_FRAC) + lane] < block[lane_at(order[a], LANE_FRAC) + lane]:
+                order[a], order[b] = order[b], order[a]
+    return count
+
+
+@njit(cache=True)
 def _classify_range(params_all, colptr, rows, gdata_all, dt, outcomes, periods, lo, hi):
-    """Modules lo..hi through LANES lanes in lockstep; a decided module's lane takes the next one at once."""
+    """Modules lo..hi through LANES lanes in lockstep; a decided module's lane takes the next one at once.
+
+    Per lane this is ``classify_one`` exactly. The trackers are visited only in
+    a step with a spike somewhere or when a lane's time decision is due
+    (``time_decision_after``): most steps are the vectorized kernel alone.
+    """
     n = params_all.shape[1]
-    p = np.zeros((N_PARAMS, n, LANES))
-    g = np.zeros((gdata_all.shape[1], LANES))
-    v = np.zeros((n, LANES))
-    u = np.zeros((n, LANES))
-    x = np.zeros((n, LANES))
-    y = np.zeros((n, LANES))
-    work = np.zeros((N_WORK, n, LANES))
-    spiked = np.zeros((n, LANES), dtype=np.bool_)
-    frac = np.zeros((n, LANES))
+    block, drive = new_lanes(n)
+    gdata = np.zeros(gdata_all.shape[1] * LANES)
     trackers = np.zeros((LANES, TRACKER_SIZE))
     module = np.full(LANES, -1, dtype=np.int64)
-    steps = np.zeros(LANES, dtype=np.int64)
+    start = np.zeros(LANES, dtype=np.int64)  # the step at which the lane's module began
+    due = np.zeros(LANES, dtype=np.int64)  # from this step on, the lane's time decision is checked every step
     order = np.zeros(n, dtype=np.int64)
     following = lo
     for lane in range(LANES):
+        # An idle lane repeats a real module so that it computes finite numbers; its result is ignored.
+        _load_lane(following if following < hi else lo, lane, params_all, gdata_all, block, gdata, trackers[lane])
         if following < hi:
             module[lane] = following
-            _load_lane(following, lane, params_all, gdata_all, p, g, v, u, x, y, work, trackers[lane])
             following += 1
-        else:
-            # An idle lane repeats a real module so that it computes finite numbers; its result is ignored.
-            _load_lane(lo, lane, params_all, gdata_all, p, g, v, u, x, y, work, trackers[lane])
+        due[lane] = int(time_decision_after(trackers[lane]) / dt) - 1
     active = min(LANES, hi - lo)
+    next_due = due.min()
+    step = 0
     while active > 0:
-        advance_lanes(v, u, x, y, p, colptr, rows, g, dt, work, spiked, frac)
+        spikes = advance_lanes(block, drive, gdata, colptr, rows, dt)
+        step += 1
+        if spikes == 0 and step < next_due:
+            continue
         for lane in range(LANES):
             c = module[lane]
             if c < 0:
                 continue
+            count = _lane_spikes(block, n, lane, order) if spikes > 0 else 0
+            if count == 0 and step < due[lane]:
+                continue
             tr = trackers[lane]
-            t0 = steps[lane] * dt
-            steps[lane] += 1
-            count = 0
-            for i in range(n):
-                if spiked[i, lane]:
-                    order[count] = i
-                    count += 1
-            for a in range(count):
-                for b in range(a + 1, count):
-                    if frac[order[b], lane] < frac[order[a], lane]:
-                        order[a], order[b] = order[b], order[a]
+            t0 = (step - 1 - start[lane]) * dt
             outcome = UNDECIDED
             for a in range(count):
                 cell = order[a]
-                outcome = track_spike(tr, cell, t0 + frac[cell, lane] * dt)
+                outcome = track_spike(tr, cell, t0 + block[lane_at(cell, LANE_FRAC) + lane] * dt)
                 if outcome != UNDECIDED:
                     break
             if outcome == UNDECIDED:
                 if tr[_RESET_NOW] == 1.0:
                     tr[_RESET_NOW] = 0.0
-                    _spike_rule_lane(v, u, y, p, INH, lane)
-                outcome = track_time(tr, steps[lane] * dt)
+                    spike_lane(block, INH, lane)
+                outcome = track_time(tr, (step - start[lane]) * dt)
             if outcome != UNDECIDED:
                 outcomes[c] = outcome
                 periods[c] = tr[_PERIOD]
-                steps[lane] = 0
                 if following < hi:
                     module[lane] = following
-                    _load_lane(following, lane, params_all, gdata_all, p, g, v, u, x, y, work, tr)
+                    _load_lane(following, lane, params_all, gdata_all, block, gdata, tr)
                     following += 1
+                    start[lane] = step
                 else:
                     module[lane] = -1
                     active -= 1
+                    continue
+            # Conservative by a step: from then on track_time runs every step, as in classify_one.
+            due[lane] = start[lane] + int(time_decision_after(tr) / dt) - 1
+        next_due = 1 << 62
+        for lane in range(LANES):
+            if module[lane] >= 0 and due[lane] < next_due:
+                next_due = due[lane]
 
 
 @njit(parallel=True, cache=True)

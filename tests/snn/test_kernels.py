@@ -130,31 +130,36 @@ def test_lockstep_lanes_advance_each_copy_bit_for_bit_as_advance():
 
     net = latch()
     colptr, rows, _ = net.csc
-    _, batch = draw("independent", 0.2, 16, seed=2)  # 16 different modules, one per lane
+    L = kernels.LANES
+    _, batch = draw("independent", 0.2, L, seed=2)  # a different module in every lane
     gdata = batch.gdata()
-    lanes_p = np.ascontiguousarray(np.transpose(batch.params, (2, 1, 0)))  # (N_PARAMS, n, L)
-    lanes_g = np.ascontiguousarray(gdata.T)
-    state = np.zeros((16, 4, 3))
+    block, drive = kernels.new_lanes(3)
+    for c in range(L):
+        kernels.load_lane(block, c, batch.params[c])
+        kernels.spike_lane(block, 0, c)  # the set spike
+    lanes_g = np.ascontiguousarray(gdata.T).ravel()
+    state = np.zeros((L, 4, 3))
     state[:, 0] = batch.params[:, :, 6]
-    state[:, 0, 0], state[:, 1, 0], state[:, 3, 0] = batch.params[:, 0, 2], batch.params[:, 0, 3], 1.0  # set spike
-    v, u, x, y = (np.ascontiguousarray(state[:, r].T) for r in range(4))
-    work = np.zeros((kernels.N_WORK, 3, 16))
-    kernels.prepare_work_lanes(lanes_p, work)
-    spiked, frac = np.zeros((3, 16), dtype=bool), np.zeros((3, 16))
-    singles = [state[c].copy() for c in range(16)]
-    single_work = [np.zeros((kernels.N_WORK, 3)) for _ in range(16)]
-    for c in range(16):
+    state[:, 0, 0], state[:, 1, 0], state[:, 3, 0] = batch.params[:, 0, 2], batch.params[:, 0, 3], 1.0
+    single_work = [np.zeros((kernels.N_WORK, 3)) for _ in range(L)]
+    for c in range(L):
         kernels.prepare_work(batch.params[c], single_work[c])
+
+    def lane_values(field):
+        return np.stack([block[kernels.lane_at(i, field) : kernels.lane_at(i, field) + L] for i in range(3)])
+
     spikes = 0
     for _ in range(10_000):  # 200 ms at 0.02 ms: many spikes, in-step resets included
-        kernels.advance_lanes(v, u, x, y, lanes_p, colptr, rows, lanes_g, 0.02, work, spiked, frac)
-        for c in range(16):
-            s = singles[c]
+        count = kernels.advance_lanes(block, drive, lanes_g, colptr, rows, 0.02)
+        spiked, frac = lane_values(kernels.LANE_SPIKED) == 1.0, lane_values(kernels.LANE_FRAC)
+        assert count == spiked.sum()
+        for c in range(L):
+            s = state[c]
             sp, fr = np.zeros(3, dtype=bool), np.zeros(3)
             kernels.advance(s[0], s[1], s[2], s[3], batch.params[c], colptr, rows, gdata[c], np.zeros(3), 0.02,
                             single_work[c], sp, fr)  # fmt: skip
             assert np.array_equal(sp, spiked[:, c]) and np.array_equal(fr, frac[:, c])
-        spikes += spiked.sum()
-    for c in range(16):
-        np.testing.assert_array_equal(np.stack([v[:, c], u[:, c], x[:, c], y[:, c]]), singles[c])
+        spikes += count
+    fields = (kernels.LANE_V, kernels.LANE_U, kernels.LANE_X, kernels.LANE_Y)
+    np.testing.assert_array_equal(np.stack([lane_values(f) for f in fields], axis=1).transpose(2, 1, 0), state)
     assert spikes > 80  # in-step resets exercised in many lanes
