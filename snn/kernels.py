@@ -176,8 +176,9 @@ LANE_FIELDS = _L_PARAMS + 11
 _U = np.uint64
 # Unsigned offsets (values) of each field from its cell's first value, and of each parameter from the first.
 _V, _U_, _X, _Y, _VM, _UM, _XM, _YM, _INV_C, _INV_TAU, _SPK, _FRAC = (_U(f * LANES) for f in range(_L_PARAMS))
-_P, _PA, _PB, _PC, _PD, _PK, _PVR, _PVT, _PVP, _PVN = (_U(f * LANES) for f in (
-    _L_PARAMS, _A, _B, _C, _D, _K, _VR, _VT, _VP, _VN))
+_P, _PA, _PB, _PC, _PD, _PK, _PVR, _PVT, _PVP, _PVN = (
+    _U(f * LANES) for f in (_L_PARAMS, _A, _B, _C, _D, _K, _VR, _VT, _VP, _VN)
+)
 _NL = _U(LANES)
 
 
