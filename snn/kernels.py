@@ -194,9 +194,12 @@ def _cell_at(cell):
 
 
 @njit(cache=True)
-def new_lanes(n):
-    """An empty lane block for ``n`` cells (fill each lane with ``load_lane``) and its synaptic scratch."""
-    return np.zeros(n * LANE_FIELDS * LANES), np.zeros(2 * n * LANES)
+def new_lanes(n, dtype):
+    """An empty lane block for ``n`` cells (fill each lane with ``load_lane``) and its synaptic scratch.
+
+    ``dtype`` np.float64, or np.float32 for twice the lanes per vector instruction.
+    """
+    return np.zeros(n * LANE_FIELDS * LANES, dtype), np.zeros(2 * n * LANES, dtype)
 
 
 @njit(cache=True)
@@ -217,7 +220,7 @@ def spike_lane(block, cell, lane):
     """The spike rule of SPEC section 1 applied now to one cell of one lane (a forced spike)."""
     block[lane_at(cell, LANE_V) + lane] = block[lane_at(cell, _L_PARAMS + _C) + lane]
     block[lane_at(cell, LANE_U) + lane] += block[lane_at(cell, _L_PARAMS + _D) + lane]
-    block[lane_at(cell, LANE_Y) + lane] += 1.0
+    block[lane_at(cell, LANE_Y) + lane] += 1
 
 
 @njit(cache=True, inline="always")
@@ -245,14 +248,19 @@ def advance_lanes(block, drive, gdata, colptr, rows, dt):
 
     ``block`` and ``drive`` come from ``new_lanes`` (each lane filled by
     ``load_lane``), ``gdata`` (nnz * LANES,) holds the conductances in nS,
-    synapse p of lane l at ``p * LANES + l``. Each lane gets exactly what
-    ``advance`` computes for it alone (the same operations in the same
-    order; tested bit for bit); afterwards the fields LANE_SPIKED (1.0 or
-    0.0) and LANE_FRAC say which cells spiked and where in the step. The rare
-    in-step spike is finished lane by lane after the vectorized full step.
+    synapse p of lane l at ``p * LANES + l``, in the block's precision. In
+    double precision each lane gets exactly what ``advance`` computes for it
+    alone (the same operations in the same order; tested bit for bit); in
+    single precision the same operations rounded to float32. Afterwards the
+    field LANE_SPIKED (1 or 0) says which cells spiked, and for those LANE_FRAC
+    at which fraction of the step. The rare in-step spike is finished lane by lane
+    after the vectorized full step.
     """
+    real = block.dtype.type  # every constant in the block's precision: a float64 one would promote the loops
     n = colptr.shape[0] - 1
-    half = 0.5 * dt
+    dt = real(dt)  # the step in the block's precision from here on
+    half = real(0.5) * dt
+    one, two, zero = real(1.0), real(2.0), real(0.0)
     _drive_lanes(block, drive, gdata, colptr, rows, _X)
     for i in range(n):
         o = _cell_at(i)
@@ -265,12 +273,12 @@ def advance_lanes(block, drive, gdata, colptr, rows, dt):
             yi = block[o + _Y + lane]
             inv_tau = block[o + _INV_TAU + lane]
             vr = block[p + _PVR + lane]
-            current = drive[d + _NL + lane] - vi * drive[d + lane] + 0.0
+            current = drive[d + _NL + lane] - vi * drive[d + lane] + zero
             block[o + _VM + lane] = vi + half * (block[p + _PK + lane] * (vi - vr) * (vi - block[p + _PVT + lane])
                                                  - ui + current) * block[o + _INV_C + lane]  # fmt: skip
             block[o + _UM + lane] = ui + half * block[p + _PA + lane] * (block[p + _PB + lane] * (vi - vr) - ui)
             block[o + _XM + lane] = xi + half * yi * inv_tau
-            block[o + _YM + lane] = yi - half * (2.0 * yi + xi) * inv_tau
+            block[o + _YM + lane] = yi - half * (two * yi + xi) * inv_tau
     _drive_lanes(block, drive, gdata, colptr, rows, _XM)  # from x at the half step
     n_spikes = 0
     for i in range(n):
@@ -286,7 +294,7 @@ def advance_lanes(block, drive, gdata, colptr, rows, dt):
             um = block[o + _UM + lane]
             xm = block[o + _XM + lane]
             ym = block[o + _YM + lane]
-            current = drive[d + _NL + lane] - vm * drive[d + lane] + 0.0
+            current = drive[d + _NL + lane] - vm * drive[d + lane] + zero
             v0 = block[o + _V + lane]
             u0 = block[o + _U_ + lane]
             x0 = block[o + _X + lane]
@@ -296,14 +304,13 @@ def advance_lanes(block, drive, gdata, colptr, rows, dt):
             block[o + _V + lane] = v1
             block[o + _U_ + lane] = u0 + dt * block[p + _PA + lane] * (block[p + _PB + lane] * (vm - vr) - um)
             block[o + _X + lane] = x0 + dt * ym * inv_tau
-            block[o + _Y + lane] = y0 - dt * (2.0 * ym + xm) * inv_tau
+            block[o + _Y + lane] = y0 - dt * (two * ym + xm) * inv_tau
             block[o + _VM + lane] = v0
             block[o + _UM + lane] = u0
             block[o + _XM + lane] = x0
             block[o + _YM + lane] = y0
             spiked = v1 >= block[p + _PVP + lane]
-            block[o + _SPK + lane] = 1.0 if spiked else 0.0
-            block[o + _FRAC + lane] = 0.0
+            block[o + _SPK + lane] = one if spiked else zero
             spikes += 1 if spiked else 0
         if spikes > 0:
             _finish_spikes(block, drive, o, p, d, dt)
@@ -314,8 +321,10 @@ def advance_lanes(block, drive, gdata, colptr, rows, dt):
 @njit(cache=True, inline="always")
 def _finish_spikes(block, drive, o, p, d, dt):
     # As advance: the crossing, the spike rule, the rest of the step from the reset state (the cell at o).
+    real = block.dtype.type
+    one, two, zero = real(1.0), real(2.0), real(0.0)
     for lane in range(_NL):
-        if block[o + _SPK + lane] == 0.0:
+        if block[o + _SPK + lane] == zero:
             continue
         v0 = block[o + _VM + lane]
         u0 = block[o + _UM + lane]
@@ -326,8 +335,8 @@ def _finish_spikes(block, drive, o, p, d, dt):
         x1 = block[o + _X + lane]
         y1 = block[o + _Y + lane]
         theta = (block[p + _PVP + lane] - v0) / (v1 - v0)
-        if theta < 0.0:
-            theta = 0.0
+        if theta < zero:
+            theta = zero
         k = block[p + _PK + lane]
         vr = block[p + _PVR + lane]
         vt = block[p + _PVT + lane]
@@ -340,19 +349,19 @@ def _finish_spikes(block, drive, o, p, d, dt):
         vs = block[p + _PC + lane]
         us = u0 + theta * (u1 - u0) + block[p + _PD + lane]
         xs = x0 + theta * (x1 - x0)
-        ys = y0 + theta * (y1 - y0) + 1.0
-        rest = (1.0 - theta) * dt
-        hr = 0.5 * rest
-        cur = gxv - vs * gx + 0.0
+        ys = y0 + theta * (y1 - y0) + one
+        rest = (one - theta) * dt
+        hr = real(0.5) * rest
+        cur = gxv - vs * gx + zero
         vq = vs + hr * (k * (vs - vr) * (vs - vt) - us + cur) * inv_cap
         uq = us + hr * a * (b * (vs - vr) - us)
         xq = xs + hr * ys * inv_tau
-        yq = ys - hr * (2.0 * ys + xs) * inv_tau
-        cur = gxv - vq * gx + 0.0
+        yq = ys - hr * (two * ys + xs) * inv_tau
+        cur = gxv - vq * gx + zero
         block[o + _V + lane] = vs + rest * (k * (vq - vr) * (vq - vt) - uq + cur) * inv_cap
         block[o + _U_ + lane] = us + rest * a * (b * (vq - vr) - uq)
         block[o + _X + lane] = xs + rest * yq * inv_tau
-        block[o + _Y + lane] = ys - rest * (2.0 * yq + xq) * inv_tau
+        block[o + _Y + lane] = ys - rest * (two * yq + xq) * inv_tau
         block[o + _FRAC + lane] = theta
 
 

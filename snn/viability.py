@@ -227,7 +227,7 @@ def _lane_spikes(block, n, lane, order):
 
 
 @njit(cache=True)
-def _classify_range(params_all, colptr, rows, gdata_all, dt, outcomes, periods, lo, hi):
+def _classify_range(params_all, colptr, rows, gdata_all, dt, dtype, outcomes, periods, lo, hi):
     """Modules lo..hi through LANES lanes in lockstep; a decided module's lane takes the next one at once.
 
     Per lane this is ``classify_one`` exactly. The trackers are visited only in
@@ -235,8 +235,8 @@ def _classify_range(params_all, colptr, rows, gdata_all, dt, outcomes, periods, 
     (``time_decision_after``): most steps are the vectorized kernel alone.
     """
     n = params_all.shape[1]
-    block, drive = new_lanes(n)
-    gdata = np.zeros(gdata_all.shape[1] * LANES)
+    block, drive = new_lanes(n, dtype)
+    gdata = np.zeros(gdata_all.shape[1] * LANES, dtype)
     trackers = np.zeros((LANES, TRACKER_SIZE))
     module = np.full(LANES, -1, dtype=np.int64)
     start = np.zeros(LANES, dtype=np.int64)  # the step at which the lane's module began
@@ -299,12 +299,12 @@ def _classify_range(params_all, colptr, rows, gdata_all, dt, outcomes, periods, 
 
 
 @njit(parallel=True, cache=True)
-def classify_lanes_kernel(params, colptr, rows, gdata, dt, block, outcomes, periods):
+def classify_lanes_kernel(params, colptr, rows, gdata, dt, dtype, block, outcomes, periods):
     """The batch classifier: blocks of ``block`` modules in parallel, each block through lockstep lanes."""
     m = params.shape[0]
     n_blocks = (m + block - 1) // block
     for b in prange(n_blocks):
-        _classify_range(params, colptr, rows, gdata, dt, outcomes, periods, b * block, min(m, (b + 1) * block))
+        _classify_range(params, colptr, rows, gdata, dt, dtype, outcomes, periods, b * block, min(m, (b + 1) * block))
 
 
 @dataclass(frozen=True)
@@ -340,8 +340,14 @@ class ModuleBatch:
                 raise ModelError(f"{name} must be finite and >= 0 nS for each of the {m} modules")
 
 
-def classify(batch: ModuleBatch, dt_ms: float = DT_MS) -> tuple[np.ndarray, np.ndarray]:
-    """Outcome codes (``OUTCOMES``) and converged periods (ms; -1 when none) of every module, on the kernel."""
+def classify(batch: ModuleBatch, dt_ms: float = DT_MS, single: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Outcome codes (``OUTCOMES``) and converged periods (ms; -1 when none) of every module, on the kernel.
+
+    ``single``: the lanes in float32 (twice as many per vector instruction;
+    outcomes as in double precision, periods within a few µs: tests and
+    benchmark check it against the reference); False for float64, where each
+    module is computed bit for bit as ``classify_one`` computes it.
+    """
     batch.check()
     colptr, rows, _ = latch().csc
     params = np.ascontiguousarray(batch.params, dtype=np.float64)
@@ -349,8 +355,9 @@ def classify(batch: ModuleBatch, dt_ms: float = DT_MS) -> tuple[np.ndarray, np.n
     periods = np.empty(len(batch))
     # A few blocks per thread balance the load; long blocks keep the lanes full (a block's tail runs part-empty).
     block = int(np.clip(np.ceil(len(batch) / (4 * numba.get_num_threads())), 2 * LANES, 8192))
-    classify_lanes_kernel(params, colptr, rows, np.ascontiguousarray(batch.gdata()), float(dt_ms), block, outcomes,
-                          periods)  # fmt: skip
+    dtype = np.float32 if single else np.float64
+    classify_lanes_kernel(params, colptr, rows, np.ascontiguousarray(batch.gdata()), float(dt_ms), dtype, block,
+                          outcomes, periods)  # fmt: skip
     return outcomes, periods
 
 

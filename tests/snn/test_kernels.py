@@ -133,7 +133,7 @@ def test_lockstep_lanes_advance_each_copy_bit_for_bit_as_advance():
     L = kernels.LANES
     _, batch = draw("independent", 0.2, L, seed=2)  # a different module in every lane
     gdata = batch.gdata()
-    block, drive = kernels.new_lanes(3)
+    block, drive = kernels.new_lanes(3, np.float64)
     for c in range(L):
         kernels.load_lane(block, c, batch.params[c])
         kernels.spike_lane(block, 0, c)  # the set spike
@@ -158,8 +158,35 @@ def test_lockstep_lanes_advance_each_copy_bit_for_bit_as_advance():
             sp, fr = np.zeros(3, dtype=bool), np.zeros(3)
             kernels.advance(s[0], s[1], s[2], s[3], batch.params[c], colptr, rows, gdata[c], np.zeros(3), 0.02,
                             single_work[c], sp, fr)  # fmt: skip
-            assert np.array_equal(sp, spiked[:, c]) and np.array_equal(fr, frac[:, c])
+            assert np.array_equal(sp, spiked[:, c]) and np.array_equal(fr[sp], frac[sp, c])
         spikes += count
     fields = (kernels.LANE_V, kernels.LANE_U, kernels.LANE_X, kernels.LANE_Y)
     np.testing.assert_array_equal(np.stack([lane_values(f) for f in fields], axis=1).transpose(2, 1, 0), state)
     assert spikes > 80  # in-step resets exercised in many lanes
+
+
+def test_single_precision_lanes_spike_as_double_precision_within_microseconds():
+    from snn import kernels
+    from snn.variation import draw
+
+    colptr, rows, _ = latch().csc
+    L = kernels.LANES
+    _, batch = draw("independent", 0.2, L, seed=2)
+    spikes = {}
+    for dtype in (np.float64, np.float32):
+        block, drive = kernels.new_lanes(3, dtype)
+        for c in range(L):
+            kernels.load_lane(block, c, batch.params[c])
+            kernels.spike_lane(block, 0, c)
+        gdata = np.ascontiguousarray(batch.gdata().T).ravel().astype(dtype)
+        found = []
+        for step in range(10_000):  # 200 ms
+            kernels.advance_lanes(block, drive, gdata, colptr, rows, 0.02)
+            for i in range(3):
+                flags = block[kernels.lane_at(i, kernels.LANE_SPIKED) :][:L]
+                for c in np.flatnonzero(flags):
+                    found.append((c, i, (step + float(block[kernels.lane_at(i, kernels.LANE_FRAC) + c])) * 0.02))
+        spikes[dtype] = sorted(found)
+    double, single = spikes[np.float64], spikes[np.float32]
+    assert len(double) > 400 and [s[:2] for s in single] == [s[:2] for s in double]  # the same spikes
+    assert max(abs(s[2] - d[2]) for s, d in zip(single, double, strict=True)) < 0.005  # ms

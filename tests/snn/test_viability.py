@@ -69,12 +69,12 @@ def test_a_chunk_of_samples_is_the_same_drawn_alone_or_with_the_rest():
     assert np.array_equal(one.params[:, 1], ModuleBatch.nominal(5).params[:, 1])  # "one": E2 nominal
 
 
-def test_lockstep_classifier_equals_the_one_module_kernel_loop():
+def test_lockstep_classifier_equals_the_one_module_kernel_loop_and_single_precision_agrees():
     from snn.circuits import latch
     from snn.viability import TRACKER_SIZE, classify_one
 
     _, batch = draw("independent", 0.30, 300, seed=5)  # every outcome appears at 30 %
-    outcomes, periods = classify(batch)
+    outcomes, periods = classify(batch, single=False)
     colptr, rows, _ = latch().csc
     gdata = batch.gdata()
     for k in range(len(batch)):
@@ -82,3 +82,7 @@ def test_lockstep_classifier_equals_the_one_module_kernel_loop():
         assert classify_one(np.ascontiguousarray(batch.params[k]), colptr, rows, gdata[k], 0.02, tr) == outcomes[k]
         assert tr[2] == periods[k]  # the period slot, bit for bit
     assert len(set(outcomes)) >= 5
+    single, single_periods = classify(batch)  # the default: float32 lanes
+    assert np.array_equal(single, outcomes)
+    viable = outcomes == VIABLE
+    assert np.max(np.abs(single_periods[viable] - periods[viable])) < 0.01  # ms, half the convergence tolerance
