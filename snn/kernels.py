@@ -170,12 +170,12 @@ LANES = 64
 # turns each contiguous vector load into a gather.
 LANE_V, LANE_U, LANE_X, LANE_Y = 0, 1, 2, 3
 _L_VM, _L_UM, _L_XM, _L_YM, _L_INV_C, _L_INV_TAU = range(4, 10)
-LANE_SPIKED, LANE_FRAC = 10, 11
-_L_PARAMS = 12
+LANE_FRAC = 10
+_L_PARAMS = 11
 LANE_FIELDS = _L_PARAMS + 11
 _U = np.uint64
 # Unsigned offsets (values) of each field from its cell's first value, and of each parameter from the first.
-_V, _U_, _X, _Y, _VM, _UM, _XM, _YM, _INV_C, _INV_TAU, _SPK, _FRAC = (_U(f * LANES) for f in range(_L_PARAMS))
+_V, _U_, _X, _Y, _VM, _UM, _XM, _YM, _INV_C, _INV_TAU, _FRAC = (_U(f * LANES) for f in range(_L_PARAMS))
 _P, _PA, _PB, _PC, _PD, _PK, _PVR, _PVT, _PVP, _PVN = (
     _U(f * LANES) for f in (_L_PARAMS, _A, _B, _C, _D, _K, _VR, _VT, _VP, _VN)
 )
@@ -195,11 +195,11 @@ def _cell_at(cell):
 
 @njit(cache=True)
 def new_lanes(n, dtype):
-    """An empty lane block for ``n`` cells (fill each lane with ``load_lane``) and its synaptic scratch.
+    """An empty lane block for ``n`` cells (fill each lane with ``load_lane``), its synaptic scratch, its spike list.
 
     ``dtype`` np.float64, or np.float32 for twice the lanes per vector instruction.
     """
-    return np.zeros(n * LANE_FIELDS * LANES, dtype), np.zeros(2 * n * LANES, dtype)
+    return np.zeros(n * LANE_FIELDS * LANES, dtype), np.zeros(2 * n * LANES, dtype), np.zeros(n * LANES, np.int64)
 
 
 @njit(cache=True)
@@ -211,7 +211,7 @@ def load_lane(block, lane, params):
         block[lane_at(i, _L_INV_C) + lane] = 1.0 / params[i, _CAP]
         block[lane_at(i, _L_INV_TAU) + lane] = 1.0 / params[i, _TAU]
         block[lane_at(i, LANE_V) + lane] = params[i, _VR]
-        for field in (LANE_U, LANE_X, LANE_Y, LANE_SPIKED, LANE_FRAC):
+        for field in (LANE_U, LANE_X, LANE_Y, LANE_FRAC):
             block[lane_at(i, field) + lane] = 0.0
 
 
@@ -243,24 +243,25 @@ def _drive_lanes(block, drive, gdata, colptr, rows, x_field):
 
 
 @njit(cache=True)
-def advance_lanes(block, drive, gdata, colptr, rows, dt):
+def advance_lanes(block, drive, events, gdata, colptr, rows, dt):
     """``advance`` for LANES copies of one topology in lockstep (no external current); returns the spike count.
 
-    ``block`` and ``drive`` come from ``new_lanes`` (each lane filled by
+    ``block``, ``drive`` and ``events`` come from ``new_lanes`` (each lane filled by
     ``load_lane``), ``gdata`` (nnz * LANES,) holds the conductances in nS,
     synapse p of lane l at ``p * LANES + l``, in the block's precision. In
     double precision each lane gets exactly what ``advance`` computes for it
     alone (the same operations in the same order; tested bit for bit); in
-    single precision the same operations rounded to float32. Afterwards the
-    field LANE_SPIKED (1 or 0) says which cells spiked, and for those LANE_FRAC
-    at which fraction of the step. The rare in-step spike is finished lane by lane
+    single precision the same operations rounded to float32. The spikes of
+    the step are ``events[:count]``, each ``cell * LANES + lane`` (by cell,
+    then lane), and the field LANE_FRAC of a spiking cell says at which
+    fraction of the step it fired. The rare in-step spike is finished lane by lane
     after the vectorized full step.
     """
     real = block.dtype.type  # every constant in the block's precision: a float64 one would promote the loops
     n = colptr.shape[0] - 1
     dt = real(dt)  # the step in the block's precision from here on
     half = real(0.5) * dt
-    one, two, zero = real(1.0), real(2.0), real(0.0)
+    two, zero = real(2.0), real(0.0)
     _drive_lanes(block, drive, gdata, colptr, rows, _X)
     for i in range(n):
         o = _cell_at(i)
@@ -309,23 +310,23 @@ def advance_lanes(block, drive, gdata, colptr, rows, dt):
             block[o + _UM + lane] = u0
             block[o + _XM + lane] = x0
             block[o + _YM + lane] = y0
-            spiked = v1 >= block[p + _PVP + lane]
-            block[o + _SPK + lane] = one if spiked else zero
-            spikes += 1 if spiked else 0
+            spikes += 1 if v1 >= block[p + _PVP + lane] else 0
         if spikes > 0:
-            _finish_spikes(block, drive, o, p, d, dt)
-        n_spikes += spikes
+            n_spikes = _finish_spikes(block, drive, o, p, d, dt, events, n_spikes, i)
     return n_spikes
 
 
 @njit(cache=True, inline="always")
-def _finish_spikes(block, drive, o, p, d, dt):
-    # As advance: the crossing, the spike rule, the rest of the step from the reset state (the cell at o).
+def _finish_spikes(block, drive, o, p, d, dt, events, count, cell):
+    # As advance: the crossing, the spike rule, the rest of the step from the reset state (cell at o), for each
+    # lane whose full step reached Vp; each goes to events. Returns the new event count.
     real = block.dtype.type
     one, two, zero = real(1.0), real(2.0), real(0.0)
     for lane in range(_NL):
-        if block[o + _SPK + lane] == zero:
+        if block[o + _V + lane] < block[p + _PVP + lane]:
             continue
+        events[count] = cell * LANES + lane
+        count += 1
         v0 = block[o + _VM + lane]
         u0 = block[o + _UM + lane]
         x0 = block[o + _XM + lane]
@@ -363,6 +364,7 @@ def _finish_spikes(block, drive, o, p, d, dt):
         block[o + _X + lane] = xs + rest * yq * inv_tau
         block[o + _Y + lane] = ys - rest * (two * yq + xq) * inv_tau
         block[o + _FRAC + lane] = theta
+    return count
 
 
 @njit(cache=True, inline="always")

@@ -36,7 +36,6 @@ from snn.cells import LTS, N_PARAMS, RS, CellType, ModelError
 from snn.circuits import G_EXC, G_INH, G_RST, latch
 from snn.kernels import (
     LANE_FRAC,
-    LANE_SPIKED,
     LANES,
     N_WORK,
     advance,
@@ -212,18 +211,12 @@ def _load_lane(c, lane, params_all, gdata_all, block, gdata, tr):
 
 
 @njit(cache=True)
-def _lane_spikes(block, n, lane, order):
-    # The cells of a lane that spiked in the last step, in time order (rarely more than one); their count.
-    count = 0
-    for i in range(n):
-        if block[lane_at(i, LANE_SPIKED) + lane] != 0.0:
-            order[count] = i
-            count += 1
+def _in_time_order(block, lane, cells, count):
+    # A lane's cells that spiked in the same step (rarely more than one), sorted by their time within the step.
     for a in range(count):
         for b in range(a + 1, count):
-            if block[lane_at(order[b], LANE_FRAC) + lane] < block[lane_at(order[a], LANE_FRAC) + lane]:
-                order[a], order[b] = order[b], order[a]
-    return count
+            if block[lane_at(cells[b], LANE_FRAC) + lane] < block[lane_at(cells[a], LANE_FRAC) + lane]:
+                cells[a], cells[b] = cells[b], cells[a]
 
 
 @njit(cache=True)
@@ -235,13 +228,14 @@ def _classify_range(params_all, colptr, rows, gdata_all, dt, dtype, outcomes, pe
     (``time_decision_after``): most steps are the vectorized kernel alone.
     """
     n = params_all.shape[1]
-    block, drive = new_lanes(n, dtype)
+    block, drive, events = new_lanes(n, dtype)
     gdata = np.zeros(gdata_all.shape[1] * LANES, dtype)
     trackers = np.zeros((LANES, TRACKER_SIZE))
     module = np.full(LANES, -1, dtype=np.int64)
     start = np.zeros(LANES, dtype=np.int64)  # the step at which the lane's module began
     due = np.zeros(LANES, dtype=np.int64)  # from this step on, the lane's time decision is checked every step
-    order = np.zeros(n, dtype=np.int64)
+    spiking = np.zeros((LANES, n), dtype=np.int64)  # per lane, the cells that spiked in this step ...
+    n_spiking = np.zeros(LANES, dtype=np.int64)  # ... and how many
     following = lo
     for lane in range(LANES):
         # An idle lane repeats a real module so that it computes finite numbers; its result is ignored.
@@ -254,17 +248,22 @@ def _classify_range(params_all, colptr, rows, gdata_all, dt, dtype, outcomes, pe
     next_due = due.min()
     step = 0
     while active > 0:
-        spikes = advance_lanes(block, drive, gdata, colptr, rows, dt)
+        spikes = advance_lanes(block, drive, events, gdata, colptr, rows, dt)
         step += 1
         if spikes == 0 and step < next_due:
             continue
+        for k in range(spikes):
+            lane = events[k] % LANES
+            spiking[lane, n_spiking[lane]] = events[k] // LANES
+            n_spiking[lane] += 1
         for lane in range(LANES):
             c = module[lane]
-            if c < 0:
+            count = n_spiking[lane]
+            n_spiking[lane] = 0
+            if c < 0 or (count == 0 and step < due[lane]):
                 continue
-            count = _lane_spikes(block, n, lane, order) if spikes > 0 else 0
-            if count == 0 and step < due[lane]:
-                continue
+            order = spiking[lane]
+            _in_time_order(block, lane, order, count)
             tr = trackers[lane]
             t0 = (step - 1 - start[lane]) * dt
             outcome = UNDECIDED

@@ -133,7 +133,7 @@ def test_lockstep_lanes_advance_each_copy_bit_for_bit_as_advance():
     L = kernels.LANES
     _, batch = draw("independent", 0.2, L, seed=2)  # a different module in every lane
     gdata = batch.gdata()
-    block, drive = kernels.new_lanes(3, np.float64)
+    block, drive, events = kernels.new_lanes(3, np.float64)
     for c in range(L):
         kernels.load_lane(block, c, batch.params[c])
         kernels.spike_lane(block, 0, c)  # the set spike
@@ -150,9 +150,10 @@ def test_lockstep_lanes_advance_each_copy_bit_for_bit_as_advance():
 
     spikes = 0
     for _ in range(10_000):  # 200 ms at 0.02 ms: many spikes, in-step resets included
-        count = kernels.advance_lanes(block, drive, lanes_g, colptr, rows, 0.02)
-        spiked, frac = lane_values(kernels.LANE_SPIKED) == 1.0, lane_values(kernels.LANE_FRAC)
-        assert count == spiked.sum()
+        count = kernels.advance_lanes(block, drive, events, lanes_g, colptr, rows, 0.02)
+        spiked, frac = np.zeros((3, L), dtype=bool), lane_values(kernels.LANE_FRAC)
+        spiked.flat[events[:count]] = True  # event = cell * LANES + lane
+        assert np.unique(events[:count]).size == count
         for c in range(L):
             s = state[c]
             sp, fr = np.zeros(3, dtype=bool), np.zeros(3)
@@ -174,18 +175,16 @@ def test_single_precision_lanes_spike_as_double_precision_within_microseconds():
     _, batch = draw("independent", 0.2, L, seed=2)
     spikes = {}
     for dtype in (np.float64, np.float32):
-        block, drive = kernels.new_lanes(3, dtype)
+        block, drive, events = kernels.new_lanes(3, dtype)
         for c in range(L):
             kernels.load_lane(block, c, batch.params[c])
             kernels.spike_lane(block, 0, c)
         gdata = np.ascontiguousarray(batch.gdata().T).ravel().astype(dtype)
         found = []
         for step in range(10_000):  # 200 ms
-            kernels.advance_lanes(block, drive, gdata, colptr, rows, 0.02)
-            for i in range(3):
-                flags = block[kernels.lane_at(i, kernels.LANE_SPIKED) :][:L]
-                for c in np.flatnonzero(flags):
-                    found.append((c, i, (step + float(block[kernels.lane_at(i, kernels.LANE_FRAC) + c])) * 0.02))
+            count = kernels.advance_lanes(block, drive, events, gdata, colptr, rows, 0.02)
+            for i, c in zip(*np.divmod(events[:count], L), strict=True):
+                found.append((c, i, (step + float(block[kernels.lane_at(i, kernels.LANE_FRAC) + c])) * 0.02))
         spikes[dtype] = sorted(found)
     double, single = spikes[np.float64], spikes[np.float32]
     assert len(double) > 400 and [s[:2] for s in single] == [s[:2] for s in double]  # the same spikes
