@@ -5,8 +5,9 @@ with each module's E1/E2/I parameters and conductances, builds one
 NeuronGroup of 3 m cells with the equations of ``brian2_peer.py`` and the
 synapses inside each module, starts every module with one E1 spike, runs
 ``set_ms``, forces one I spike in every module (the reset test), runs
-``after_ms``, and prints one JSON line: the wall time of the simulation and
-every spike (cell index, time in ms). Runtime mode, cython target, midpoint.
+``after_ms``, and prints one JSON line: the best wall time of ``repeats``
+such runs and every spike of the last (cell index, time in ms). Runtime
+mode, cython target, midpoint.
 """
 
 import json
@@ -41,14 +42,18 @@ def main():
     monitor = SpikeMonitor(group)
     net = Network(group, synapses, monitor)
     net.run(defaultclock.dt)  # compile the cython code outside the timed part
-    t0 = time.perf_counter()
-    net.run(spec["set_ms"] * ms)
+    net.store()
     inh = np.arange(2, n, 3)
-    group.v[inh] = group.c[inh]
-    group.u[inh] = group.u[inh] + group.d[inh]
-    group.y[inh] = group.y[inh] + 1.0
-    net.run(spec["after_ms"] * ms)
-    wall = time.perf_counter() - t0
+    wall = np.inf
+    for _ in range(spec.get("repeats", 1)):  # best of a few, as on cpgbot's side: this machine is noisy
+        net.restore()
+        t0 = time.perf_counter()
+        net.run(spec["set_ms"] * ms)
+        group.v[inh] = group.c[inh]
+        group.u[inh] = group.u[inh] + group.d[inh]
+        group.y[inh] = group.y[inh] + 1.0
+        net.run(spec["after_ms"] * ms)
+        wall = min(wall, time.perf_counter() - t0)
     print(json.dumps({"wall_s": wall, "i": np.asarray(monitor.i).tolist(),
                       "t_ms": np.round(np.asarray(monitor.t / ms), 4).tolist()}))
 

@@ -3,12 +3,12 @@
     .venv/bin/python benchmarks/montecarlo.py [--modules 20000] [--brian2-modules 2000] [--agreement 2000]
 
 cpgbot: random 10 % variations (independent variant) on the batch
-classifier with both cores (numba threads), compile excluded; the projected
-time for one million. Brian2 2.9 (its own venv, runtime mode, cython
+classifier with both cores (numba threads), compile excluded, best of 3;
+the projected time for one million. Brian2 2.9 (its own venv, runtime mode, cython
 target): the same modules as one network of 3 m cells, the same equations,
 step and method, set at t = 0, run for 500 ms, one I spike forced in every
-module, 200 ms more; its spikes are classified with cpgbot's rules (the
-reset test at 500 ms instead of at convergence). Both rates count the
+module, 200 ms more, best of 3; its spikes are classified with cpgbot's
+rules (the reset test at 500 ms instead of at convergence). Both rates count the
 simulation and the classification. Agreement: the batch classifier against
 the adaptive reference solver on ``--agreement`` variations. Last line JSON.
 """
@@ -45,6 +45,8 @@ from snn.viability import (  # noqa: E402
 )
 
 SET_MS, AFTER_MS = 500.0, 200.0
+#: Both sides report their best of this many runs (the machine is shared and noisy).
+REPEATS = 3
 
 
 def brian2_outcomes(i: np.ndarray, t: np.ndarray, m: int) -> np.ndarray:
@@ -89,8 +91,8 @@ def run_brian2(batch, m: int) -> tuple[float, np.ndarray]:
     offsets = 3 * np.arange(m)[:, None]
     pre, post = (pre_one + offsets).ravel().tolist(), (rows + offsets).ravel().tolist()
     g = batch.gdata()[:m].ravel().tolist()
-    spec = {"dt_ms": DT_MS, "set_ms": SET_MS, "after_ms": AFTER_MS, "pre": pre, "post": post, "g_nS": g,
-            "params": {name: params[:, j].tolist() for j, name in enumerate(PARAM_NAMES)}}
+    spec = {"dt_ms": DT_MS, "set_ms": SET_MS, "after_ms": AFTER_MS, "repeats": REPEATS, "pre": pre, "post": post,
+            "g_nS": g, "params": {name: params[:, j].tolist() for j, name in enumerate(PARAM_NAMES)}}
     with tempfile.NamedTemporaryFile("w", suffix=".json", delete=False) as f:
         json.dump(spec, f)
     peer = Path(__file__).with_name("brian2_latch_peer.py")
@@ -115,9 +117,12 @@ def main() -> None:
     args = parser.parse_args()
     _, batch = draw("independent", 0.10, args.modules, seed=11)
     classify(draw("independent", 0.10, 8, seed=0)[1])  # compile (or load the cache) outside the timing
-    t0 = time.perf_counter()
-    outcomes, _ = classify(batch)
-    cpgbot_rate = args.modules / (time.perf_counter() - t0)
+    best = np.inf
+    for _ in range(REPEATS):
+        t0 = time.perf_counter()
+        outcomes, _ = classify(batch)
+        best = min(best, time.perf_counter() - t0)
+    cpgbot_rate = args.modules / best
     print(f"cpgbot: {cpgbot_rate:.0f} modules/s on both cores (dt {DT_MS} ms), {args.modules} modules, "
           f"{np.mean(outcomes != VIABLE):.2%} fail; one million in {1e6 / cpgbot_rate / 60:.1f} min")
     m = min(args.brian2_modules, args.modules)

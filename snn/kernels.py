@@ -261,7 +261,7 @@ def advance_lanes(block, drive, events, gdata, colptr, rows, dt):
     n = colptr.shape[0] - 1
     dt = real(dt)  # the step in the block's precision from here on
     half = real(0.5) * dt
-    two, zero = real(2.0), real(0.0)
+    two = real(2.0)
     _drive_lanes(block, drive, gdata, colptr, rows, _X)
     for i in range(n):
         o = _cell_at(i)
@@ -274,7 +274,7 @@ def advance_lanes(block, drive, events, gdata, colptr, rows, dt):
             yi = block[o + _Y + lane]
             inv_tau = block[o + _INV_TAU + lane]
             vr = block[p + _PVR + lane]
-            current = drive[d + _NL + lane] - vi * drive[d + lane] + zero
+            current = drive[d + _NL + lane] - vi * drive[d + lane]
             block[o + _VM + lane] = vi + half * (block[p + _PK + lane] * (vi - vr) * (vi - block[p + _PVT + lane])
                                                  - ui + current) * block[o + _INV_C + lane]  # fmt: skip
             block[o + _UM + lane] = ui + half * block[p + _PA + lane] * (block[p + _PB + lane] * (vi - vr) - ui)
@@ -295,7 +295,7 @@ def advance_lanes(block, drive, events, gdata, colptr, rows, dt):
             um = block[o + _UM + lane]
             xm = block[o + _XM + lane]
             ym = block[o + _YM + lane]
-            current = drive[d + _NL + lane] - vm * drive[d + lane] + zero
+            current = drive[d + _NL + lane] - vm * drive[d + lane]
             v0 = block[o + _V + lane]
             u0 = block[o + _U_ + lane]
             x0 = block[o + _X + lane]
@@ -353,12 +353,12 @@ def _finish_spikes(block, drive, o, p, d, dt, events, count, cell):
         ys = y0 + theta * (y1 - y0) + one
         rest = (one - theta) * dt
         hr = real(0.5) * rest
-        cur = gxv - vs * gx + zero
+        cur = gxv - vs * gx
         vq = vs + hr * (k * (vs - vr) * (vs - vt) - us + cur) * inv_cap
         uq = us + hr * a * (b * (vs - vr) - us)
         xq = xs + hr * ys * inv_tau
         yq = ys - hr * (two * ys + xs) * inv_tau
-        cur = gxv - vq * gx + zero
+        cur = gxv - vq * gx
         block[o + _V + lane] = vs + rest * (k * (vq - vr) * (vq - vt) - uq + cur) * inv_cap
         block[o + _U_ + lane] = us + rest * a * (b * (vq - vr) - uq)
         block[o + _X + lane] = xs + rest * yq * inv_tau
