@@ -18,7 +18,7 @@ spiking limit cycle. The module is then viable when
 
 The rules live in one small state machine (``track_spike``/``track_time``)
 that both classifiers feed with spike times: the batch classifier on the
-fixed-step kernel (``advance_lanes``, spike times refined within the step;
+fixed-step kernel (``latch_lanes``, spike times refined within the step;
 each module stops as soon as its fate is clear; ``classify_one`` is the same
 loop for one module on ``advance``) and the single-module one on the
 adaptive reference solver.
@@ -34,18 +34,8 @@ from numba import njit, prange
 
 from snn.cells import LTS, N_PARAMS, RS, CellType, ModelError
 from snn.circuits import G_EXC, G_INH, G_RST, latch
-from snn.kernels import (
-    LANE_FRAC,
-    LANES,
-    N_WORK,
-    advance,
-    advance_lanes,
-    lane_at,
-    load_lane,
-    new_lanes,
-    prepare_work,
-    spike_lane,
-)
+from snn.kernels import N_WORK, advance, prepare_work
+from snn.latch_lanes import LANES, advance_latch_lanes, frac_at, load_lane, new_block, spike_lane
 
 OUTCOMES = ("viable", "no_cycle", "fast", "self_reset", "chaotic", "not_resettable")
 VIABLE, NO_CYCLE, FAST, SELF_RESET, CHAOTIC, NOT_RESETTABLE = range(6)
@@ -203,9 +193,7 @@ def time_decision_after(tr):
 
 @njit(cache=True)
 def _load_lane(c, lane, params_all, gdata_all, block, gdata, tr):
-    load_lane(block, lane, params_all[c])
-    for k in range(gdata_all.shape[1]):
-        gdata[k * LANES + lane] = gdata_all[c, k]
+    load_lane(block, gdata, lane, params_all[c], gdata_all[c])
     spike_lane(block, E1, lane)  # the set spike at t = 0
     new_tracker(tr)
 
@@ -215,12 +203,12 @@ def _in_time_order(block, lane, cells, count):
     # A lane's cells that spiked in the same step (rarely more than one), sorted by their time within the step.
     for a in range(count):
         for b in range(a + 1, count):
-            if block[lane_at(cells[b], LANE_FRAC) + lane] < block[lane_at(cells[a], LANE_FRAC) + lane]:
+            if block[frac_at(cells[b]) + lane] < block[frac_at(cells[a]) + lane]:
                 cells[a], cells[b] = cells[b], cells[a]
 
 
 @njit(cache=True)
-def _classify_range(params_all, colptr, rows, gdata_all, dt, dtype, outcomes, periods, lo, hi):
+def _classify_range(params_all, gdata_all, dt, dtype, outcomes, periods, lo, hi):
     """Modules lo..hi through LANES lanes in lockstep; a decided module's lane takes the next one at once.
 
     Per lane this is ``classify_one`` exactly. The trackers are visited only in
@@ -228,8 +216,7 @@ def _classify_range(params_all, colptr, rows, gdata_all, dt, dtype, outcomes, pe
     (``time_decision_after``): most steps are the vectorized kernel alone.
     """
     n = params_all.shape[1]
-    block, drive, events = new_lanes(n, dtype)
-    gdata = np.zeros(gdata_all.shape[1] * LANES, dtype)
+    block, gdata, events = new_block(dtype)
     trackers = np.zeros((LANES, TRACKER_SIZE))
     module = np.full(LANES, -1, dtype=np.int64)
     start = np.zeros(LANES, dtype=np.int64)  # the step at which the lane's module began
@@ -248,7 +235,7 @@ def _classify_range(params_all, colptr, rows, gdata_all, dt, dtype, outcomes, pe
     next_due = due.min()
     step = 0
     while active > 0:
-        spikes = advance_lanes(block, drive, events, gdata, colptr, rows, dt)
+        spikes = advance_latch_lanes(block, gdata, dt, events)
         step += 1
         if spikes == 0 and step < next_due:
             continue
@@ -269,7 +256,7 @@ def _classify_range(params_all, colptr, rows, gdata_all, dt, dtype, outcomes, pe
             outcome = UNDECIDED
             for a in range(count):
                 cell = order[a]
-                outcome = track_spike(tr, cell, t0 + block[lane_at(cell, LANE_FRAC) + lane] * dt)
+                outcome = track_spike(tr, cell, t0 + block[frac_at(cell) + lane] * dt)
                 if outcome != UNDECIDED:
                     break
             if outcome == UNDECIDED:
@@ -298,12 +285,12 @@ def _classify_range(params_all, colptr, rows, gdata_all, dt, dtype, outcomes, pe
 
 
 @njit(parallel=True, cache=True)
-def classify_lanes_kernel(params, colptr, rows, gdata, dt, dtype, block, outcomes, periods):
+def classify_lanes_kernel(params, gdata, dt, dtype, block, outcomes, periods):
     """The batch classifier: blocks of ``block`` modules in parallel, each block through lockstep lanes."""
     m = params.shape[0]
     n_blocks = (m + block - 1) // block
     for b in prange(n_blocks):
-        _classify_range(params, colptr, rows, gdata, dt, dtype, outcomes, periods, b * block, min(m, (b + 1) * block))
+        _classify_range(params, gdata, dt, dtype, outcomes, periods, b * block, min(m, (b + 1) * block))
 
 
 @dataclass(frozen=True)
@@ -348,15 +335,13 @@ def classify(batch: ModuleBatch, dt_ms: float = DT_MS, single: bool = True) -> t
     module is computed bit for bit as ``classify_one`` computes it.
     """
     batch.check()
-    colptr, rows, _ = latch().csc
     params = np.ascontiguousarray(batch.params, dtype=np.float64)
     outcomes = np.empty(len(batch), dtype=np.int64)
     periods = np.empty(len(batch))
     # A few blocks per thread balance the load; long blocks keep the lanes full (a block's tail runs part-empty).
     block = int(np.clip(np.ceil(len(batch) / (4 * numba.get_num_threads())), 2 * LANES, 8192))
     dtype = np.float32 if single else np.float64
-    classify_lanes_kernel(params, colptr, rows, np.ascontiguousarray(batch.gdata()), float(dt_ms), dtype, block,
-                          outcomes, periods)  # fmt: skip
+    classify_lanes_kernel(params, np.ascontiguousarray(batch.gdata()), float(dt_ms), dtype, block, outcomes, periods)
     return outcomes, periods
 
 
