@@ -20,6 +20,24 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from snn.lanes import (
+    LANES,
+    N_FIELDS,
+    NL,
+    OVN,
+    OVP,
+    OX,
+    SET0,
+    SET1,
+    VP,
+    U,
+    derivative_step,
+    finish_spike,
+    load_state,
+    put_cell,
+    store_state,
+)
+
 # Column numbers of the parameter array (snn.cells.PARAM_NAMES).
 _A, _B, _C, _D, _CAP, _K, _VR, _VT, _VP, _VN, _TAU = range(11)
 N_WORK = 8
@@ -90,7 +108,7 @@ def advance(v, u, x, y, params, colptr, rows, gdata, i_ext, dt, work, spiked, sp
         inv_tau = work[7, i]
         vi = v[i]
         ui = u[i]
-        current = work[1, i] - vi * work[0, i] + i_ext[i]
+        current = (work[1, i] + i_ext[i]) - vi * work[0, i]
         work[2, i] = vi + half * (k * (vi - vr) * (vi - vt) - ui + current) * inv_cap
         work[3, i] = ui + half * a * (b * (vi - vr) - ui)
         work[4, i] = x[i] + half * y[i] * inv_tau
@@ -116,7 +134,7 @@ def advance(v, u, x, y, params, colptr, rows, gdata, i_ext, dt, work, spiked, sp
         um = work[3, i]
         gx = work[0, i]
         gxv = work[1, i]
-        current = gxv - vm * gx + i_ext[i]
+        current = (gxv + i_ext[i]) - vm * gx
         v0 = v[i]
         u0 = u[i]
         x0 = x[i]
@@ -138,12 +156,12 @@ def advance(v, u, x, y, params, colptr, rows, gdata, i_ext, dt, work, spiked, sp
             # synaptic conductance frozen at its midpoint value.
             rest = (1.0 - theta) * dt
             hr = 0.5 * rest
-            cur = gxv - vs * gx + i_ext[i]
+            cur = (gxv + i_ext[i]) - vs * gx
             vq = vs + hr * (k * (vs - vr) * (vs - vt) - us + cur) * inv_cap
             uq = us + hr * a * (b * (vs - vr) - us)
             xq = xs + hr * ys * inv_tau
             yq = ys - hr * (2.0 * ys + xs) * inv_tau
-            cur = gxv - vq * gx + i_ext[i]
+            cur = (gxv + i_ext[i]) - vq * gx
             v1 = vs + rest * (k * (vq - vr) * (vq - vt) - uq + cur) * inv_cap
             u1 = us + rest * a * (b * (vq - vr) - uq)
             x1 = xs + rest * yq * inv_tau
@@ -163,11 +181,33 @@ def advance(v, u, x, y, params, colptr, rows, gdata, i_ext, dt, work, spiked, sp
 
 @njit(cache=True, inline="always")
 def _external_current(step, bias, pulse_cell, pulse_start, pulse_stop, pulse_amp, out):
-    for i in range(out.shape[0]):
+    for i in range(bias.shape[0]):
         out[i] = bias[i]
     for p in range(pulse_cell.shape[0]):
         if pulse_start[p] <= step < pulse_stop[p]:
             out[pulse_cell[p]] += pulse_amp[p]
+
+
+@njit(cache=True, inline="always")
+def _log_spikes(step, spiked, frac, count, spike_step, spike_cell, spike_frac):
+    for i in range(spiked.shape[0]):
+        if spiked[i]:
+            if count < spike_step.shape[0]:
+                spike_step[count] = step
+                spike_cell[count] = i
+                spike_frac[count] = frac[i]
+            count += 1
+    return count
+
+
+@njit(cache=True, inline="always")
+def _record(step, record_every, params, spiked, v, x, v_rec, x_rec):
+    if record_every > 0 and (step + 1) % record_every == 0:
+        r = step // record_every
+        if r < v_rec.shape[0]:
+            for i in range(v.shape[0]):
+                v_rec[r, i] = params[i, _VP] if spiked[i] else v[i]
+                x_rec[r, i] = x[i]
 
 
 @njit(cache=True)
@@ -183,33 +223,146 @@ def run(v, u, x, y, params, colptr, rows, gdata, bias, pulse_cell, pulse_start, 
     its spike peak ``Vp`` there. Spikes go to the buffers ``spike_step``,
     ``spike_cell``, ``spike_frac`` (capacity,). Returns the number of spikes;
     a number above the capacity means the buffers overflowed.
+
+    A network of up to LANES cells is stepped in a lane block (``snn.lanes``,
+    its cells side by side: the cell loops vectorize); the numbers are those
+    of ``advance``, bit for bit (tested). Larger networks step with ``advance``.
     """
     n = v.shape[0]
-    work = np.empty((N_WORK, n))
-    prepare_work(params, work)
-    i_ext = np.empty(n)
+    i_ext = np.zeros(LANES)  # the lanes past n too: they are computed, as padding
     spiked = np.zeros(n, dtype=np.bool_)
     frac = np.zeros(n)
-    capacity = spike_step.shape[0]
     count = 0
-    n_rec = v_rec.shape[0]
+    if n > LANES:
+        work = np.empty((N_WORK, n))
+        prepare_work(params, work)
+        for step in range(n_steps):
+            _external_current(step, bias, pulse_cell, pulse_start, pulse_stop, pulse_amp, i_ext)
+            if advance(v, u, x, y, params, colptr, rows, gdata, i_ext, dt, work, spiked, frac) > 0:
+                count = _log_spikes(step, spiked, frac, count, spike_step, spike_cell, spike_frac)
+            _record(step, record_every, params, spiked, v, x, v_rec, x_rec)
+        return count
+    block = np.zeros(N_FIELDS * LANES)
+    block[VP * LANES : (VP + 1) * LANES] = np.inf
+    drive = np.zeros(2 * LANES)
+    table = _synapse_table(colptr, rows, gdata)
+    for i in range(n):
+        if x[i] != 0.0 or y[i] != 0.0:
+            table[3][i] = 1.0
+    _restrict(table)
+    for i in range(n):
+        put_cell(block, i, params[i], 0)
+        block[i], block[i + LANES], block[i + 2 * LANES], block[i + 3 * LANES] = v[i], u[i], x[i], y[i]
+    s = 0  # offset of the current state set
     for step in range(n_steps):
         _external_current(step, bias, pulse_cell, pulse_start, pulse_stop, pulse_amp, i_ext)
-        if advance(v, u, x, y, params, colptr, rows, gdata, i_ext, dt, work, spiked, frac) > 0:
-            for i in range(n):
-                if spiked[i]:
-                    if count < capacity:
-                        spike_step[count] = step
-                        spike_cell[count] = i
-                        spike_frac[count] = frac[i]
-                    count += 1
+        if s == 0:
+            spikes = _block_step(block, drive, i_ext, table, dt, SET0, SET1, spiked, frac)
+        else:
+            spikes = _block_step(block, drive, i_ext, table, dt, SET1, SET0, spiked, frac)
+        s = 4 * LANES - s
+        if spikes > 0:
+            count = _log_spikes(step, spiked, frac, count, spike_step, spike_cell, spike_frac)
         if record_every > 0 and (step + 1) % record_every == 0:
-            r = step // record_every
-            if r < n_rec:
-                for i in range(n):
-                    v_rec[r, i] = params[i, _VP] if spiked[i] else v[i]
-                    x_rec[r, i] = x[i]
+            for i in range(n):
+                v[i], x[i] = block[s + i], block[s + 2 * LANES + i]
+            _record(step, record_every, params, spiked, v, x, v_rec, x_rec)
+    for i in range(n):
+        v[i], u[i], x[i], y[i] = block[s + i], block[s + LANES + i], block[s + 2 * LANES + i], block[s + 3 * LANES + i]
     return count
+
+
+@njit(cache=True)
+def _synapse_table(colptr, rows, gdata):
+    # The synapses grouped by postsynaptic cell, each group in increasing presynaptic order (advance's order),
+    # and room for the same table restricted to the cells that have been active (x != 0): the "live" ones.
+    n = colptr.shape[0] - 1
+    rowptr = np.zeros(n + 1, dtype=np.int64)
+    for p in range(rows.shape[0]):
+        rowptr[rows[p] + 1] += 1
+    for i in range(n):
+        rowptr[i + 1] += rowptr[i]
+    cols = np.empty(rows.shape[0], dtype=np.int64)
+    g = np.empty(rows.shape[0])
+    fill = rowptr[:-1].copy()
+    for j in range(n):
+        for p in range(colptr[j], colptr[j + 1]):
+            cols[fill[rows[p]]] = j
+            g[fill[rows[p]]] = gdata[p]
+            fill[rows[p]] += 1
+    live = np.zeros(n)
+    return rowptr, cols, g, live, np.zeros(n + 1, dtype=np.int64), np.empty_like(cols), np.empty_like(g)
+
+
+@njit(cache=True)
+def _restrict(table):
+    # Fill the live part of the table: the synapses whose presynaptic cell is live, in the same order.
+    rowptr, cols, g, live, live_ptr, live_cols, live_g = table
+    k = 0
+    for i in range(rowptr.shape[0] - 1):
+        live_ptr[i] = k
+        for q in range(rowptr[i], rowptr[i + 1]):
+            if live[cols[q]] != 0.0:
+                live_cols[k] = cols[q]
+                live_g[k] = g[q]
+                k += 1
+    live_ptr[rowptr.shape[0] - 1] = k
+
+
+@njit(cache=True, inline="always")
+def _block_drive(block, drive, table, x_set):
+    # synaptic_drive with x from a lane block, summed per postsynaptic cell in registers: drive[i] (nS) and
+    # drive[LANES + i] (nS mV), over the live synapses only. advance skips a presynaptic cell whose x is exactly
+    # 0; x and y stay exactly 0 until a cell's first spike, when it joins the live cells (_block_step).
+    _, _, _, _, live_ptr, live_cols, live_g = table
+    for i in range(live_ptr.shape[0] - 1):
+        gx = 0.0
+        gxv = 0.0
+        for q in range(live_ptr[i], live_ptr[i + 1]):
+            j = U(live_cols[q])
+            g = live_g[q] * block[x_set + OX + j]
+            gx += g
+            gxv += g * block[OVN + j]
+        drive[i] = gx
+        drive[LANES + i] = gxv
+
+
+@njit(cache=True, inline="always")
+def _block_step(block, drive, i_ext, table, dt, cur, nxt, spiked, frac):
+    # advance for a network held in one lane group, from state set cur into nxt; returns the spike count.
+    n = U(table[0].shape[0] - 1)
+    # The cell loops run to a multiple of 8 (whole vectors, no scalar remainder); the padding lanes are zero and
+    # have Vp = inf, so they stay zero and never spike.
+    lanes = min(NL, (n + U(7)) // U(8) * U(8))
+    half = 0.5 * dt
+    _block_drive(block, drive, table, cur)
+    for i in range(lanes):
+        s = load_state(block, cur, i)
+        store_state(block, nxt, i, derivative_step(s, s, (drive[i], drive[NL + i] + i_ext[i]), block, U(0), i, half))
+    _block_drive(block, drive, table, nxt)  # from x at the half step
+    crossings = 0
+    for i in range(lanes):
+        new = derivative_step(load_state(block, cur, i), load_state(block, nxt, i),
+                              (drive[i], drive[NL + i] + i_ext[i]), block, U(0), i, dt)  # fmt: skip
+        store_state(block, nxt, i, new)
+        crossings += 1 if new[0] >= block[OVP + i] else 0
+    for i in range(n):
+        spiked[i] = False
+    if crossings > 0:
+        joined = False
+        for i in range(n):
+            if block[nxt + i] >= block[OVP + i]:
+                new, theta = finish_spike(block, U(0), i, load_state(block, cur, i), load_state(block, nxt, i),
+                                          (drive[i], drive[NL + i] + i_ext[i]), dt)  # fmt: skip
+                store_state(block, nxt, i, new)
+                spiked[i] = True
+                frac[i] = theta
+                if table[3][i] == 0.0:  # its first spike: its synapses count from the next step on
+                    table[3][i] = 1.0
+                    joined = True
+        if joined:
+            _restrict(table)
+    return crossings
 
 
 @njit(parallel=True, cache=True)

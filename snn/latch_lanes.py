@@ -11,14 +11,8 @@ The rare in-step spike is finished afterwards, module by module, exactly as
 lanes per instruction, the classifier's default) the same operations rounded
 to float32.
 
-A lane block is one flat array: per cell, per field, LANES values (one per
-module). The fields are two sets of state (v, u, x, y: the step reads one and
-writes the other, which one alternating, so the state before the step is
-still there for the spike fix-up), the parameters, 1/C, 1/tau and the spike
-fraction; the last element says which state set is current. With the layout
-fixed at compile time and offsets unsigned (a signed index gets numba's
-negative-index wraparound, which turns vector loads into gathers) the
-compiler can prove the loop free of aliasing.
+The block holds three lane groups (``snn.lanes``: E1, E2, I of every
+module) and, last, which state set is current.
 """
 
 from __future__ import annotations
@@ -27,24 +21,29 @@ import numpy as np
 from numba import njit
 
 from snn.circuits import latch
+from snn.lanes import (
+    FRAC,
+    GROUP,
+    LANES,
+    N_FIELDS,
+    NL,
+    OC,
+    OD,
+    OVN,
+    OVP,
+    SET0,
+    SET1,
+    U,
+    derivative_step,
+    finish_spike,
+    load_state,
+    put_cell,
+    store_state,
+)
 
-#: Modules advanced together.
-LANES = 64
 N_CELLS = 3
-# Fields of a cell: state sets 0 and 1 (v, u, x, y), then the parameters, 1/C, 1/tau, the spike's fraction of the step.
-_SET_FIELDS = 4
-_A, _B, _C, _D, _K, _VR, _VT, _VP, _VN, _INV_C, _INV_TAU, _FRAC = range(8, 20)
-N_FIELDS = 20
-_PARAM_FIELDS = {"a": _A, "b": _B, "c": _C, "d": _D, "k": _K, "Vr": _VR, "Vt": _VT, "Vp": _VP, "Vn": _VN}
 BLOCK_SIZE = N_CELLS * N_FIELDS * LANES + 1
 _PARITY = BLOCK_SIZE - 1
-
-_U = np.uint64
-_NL = _U(LANES)
-_CELL = _U(N_FIELDS * LANES)
-_SET0, _SET1 = _U(0), _U(_SET_FIELDS * LANES)
-_OU, _OX, _OY = (_U(f * LANES) for f in (1, 2, 3))
-_OA, _OB, _OC, _OD, _OK, _OVR, _OVT, _OVP, _OVN, _OIC, _OIT, _OFRAC = (_U(f * LANES) for f in range(8, 20))
 
 
 def _inputs() -> tuple[tuple[int, int, int, int], ...]:
@@ -73,37 +72,26 @@ def new_block(dtype):
 
 @njit(cache=True, inline="always")
 def _current(block):
-    return _SET0 if block[_PARITY] == 0 else _SET1
+    return SET0 if block[_PARITY] == 0 else SET1
 
 
 @njit(cache=True)
 def state_at(block, cell, var):
     """Offset of lane 0 of state variable ``var`` (0 v, 1 u, 2 x, 3 y) of ``cell`` in the current state set."""
-    return int(_U(cell) * _CELL + _current(block)) + var * LANES
+    return int(U(cell) * GROUP + _current(block)) + var * LANES
 
 
 @njit(cache=True)
 def frac_at(cell):
     """Offset of lane 0 of the spike fraction (of the step) of ``cell``: valid for the cells of the spike list."""
-    return cell * N_FIELDS * LANES + _FRAC * LANES
+    return cell * N_FIELDS * LANES + FRAC * LANES
 
 
 @njit(cache=True)
 def load_lane(block, gdata, lane, params, g):
     """Put one module at rest into ``lane``: params (3, N_PARAMS) of E1, E2, I, g (N_SYNAPSES,) in nS."""
     for cell in range(N_CELLS):
-        base = cell * N_FIELDS * LANES + lane
-        row = params[cell]
-        for field, value in ((_A, row[0]), (_B, row[1]), (_C, row[2]), (_D, row[3]), (_K, row[5]), (_VR, row[6]),
-                             (_VT, row[7]), (_VP, row[8]), (_VN, row[9])):  # fmt: skip
-            block[base + field * LANES] = value
-        block[base + _INV_C * LANES] = 1.0 / row[4]
-        block[base + _INV_TAU * LANES] = 1.0 / row[10]
-        block[base + _FRAC * LANES] = 0.0
-        state = state_at(block, cell, 0) + lane
-        block[state] = row[6]
-        for var in range(1, 4):
-            block[state + var * LANES] = 0.0
+        put_cell(block, cell * N_FIELDS * LANES + lane, params[cell], int(_current(block)))
     for p in range(N_SYNAPSES):
         gdata[p * LANES + lane] = g[p]
 
@@ -111,59 +99,37 @@ def load_lane(block, gdata, lane, params, g):
 @njit(cache=True)
 def spike_lane(block, cell, lane):
     """The spike rule of SPEC section 1 applied now to one cell of one lane (a forced spike)."""
-    base = cell * N_FIELDS * LANES + lane
-    state = state_at(block, cell, 0) + lane
-    block[state] = block[base + _C * LANES]
-    block[state + LANES] += block[base + _D * LANES]
-    block[state + 3 * LANES] += 1
-
-
-@njit(cache=True, inline="always")
-def _load(block, s, lane):
-    return block[s + lane], block[s + _OU + lane], block[s + _OX + lane], block[s + _OY + lane]
+    o = U(cell) * GROUP
+    s = o + _current(block)
+    block[s + lane] = block[o + OC + lane]
+    block[s + U(LANES) + lane] += block[o + OD + lane]
+    block[s + U(3 * LANES) + lane] += 1
 
 
 @njit(cache=True, inline="always")
 def _drive(gdata, lane, p, xj, vnj, q, xk, vnk):
     # synaptic_drive for one cell: its two inputs (synapse p from a cell with x = xj, Vn = vnj mV; then q) in
     # presynaptic order.
-    g = gdata[_U(p) * _NL + lane] * xj
-    h = gdata[_U(q) * _NL + lane] * xk
+    g = gdata[U(p) * NL + lane] * xj
+    h = gdata[U(q) * NL + lane] * xk
     return g + h, g * vnj + h * vnk
-
-
-@njit(cache=True, inline="always")
-def _derivative_step(state, at, drive, block, o, lane, h):
-    # state (v, u, x, y) advanced by h with the slopes at ``at`` (vm, um, xm, ym) under the synaptic drive
-    # (gx nS, gxv nS mV), the arithmetic of advance (cell at offset o).
-    v, u, x, y = state
-    vm, um, xm, ym = at
-    gx, gxv = drive
-    vr = block[o + _OVR + lane]
-    inv_tau = block[o + _OIT + lane]
-    current = gxv - vm * gx
-    return (v + h * (block[o + _OK + lane] * (vm - vr) * (vm - block[o + _OVT + lane]) - um + current)
-            * block[o + _OIC + lane],
-            u + h * block[o + _OA + lane] * (block[o + _OB + lane] * (vm - vr) - um),
-            x + h * ym * inv_tau,
-            y - h * (ym + ym + xm) * inv_tau)  # fmt: skip
 
 
 @njit(cache=True, inline="always")
 def _midpoint(block, gdata, cur, lane, half):
     # The state of all three cells of a lane, their half step and the drive at the half step.
-    s0 = _load(block, cur, lane)
-    s1 = _load(block, _CELL + cur, lane)
-    s2 = _load(block, _CELL + _CELL + cur, lane)
+    s0 = load_state(block, cur, lane)
+    s1 = load_state(block, GROUP + cur, lane)
+    s2 = load_state(block, GROUP + GROUP + cur, lane)
     xs = (s0[2], s1[2], s2[2])
-    vns = (block[_OVN + lane], block[_CELL + _OVN + lane], block[_CELL + _CELL + _OVN + lane])
+    vns = (block[OVN + lane], block[GROUP + OVN + lane], block[GROUP + GROUP + OVN + lane])
     # Tuples indexed by module constants only: a variable index would compile to a switch, not a vector.
     d0 = _drive(gdata, lane, _E1_P, xs[_E1_J], vns[_E1_J], _E1_Q, xs[_E1_K], vns[_E1_K])
     d1 = _drive(gdata, lane, _E2_P, xs[_E2_J], vns[_E2_J], _E2_Q, xs[_E2_K], vns[_E2_K])
     d2 = _drive(gdata, lane, _I_P, xs[_I_J], vns[_I_J], _I_Q, xs[_I_K], vns[_I_K])
-    m0 = _derivative_step(s0, s0, d0, block, _U(0), lane, half)
-    m1 = _derivative_step(s1, s1, d1, block, _CELL, lane, half)
-    m2 = _derivative_step(s2, s2, d2, block, _CELL + _CELL, lane, half)
+    m0 = derivative_step(s0, s0, d0, block, U(0), lane, half)
+    m1 = derivative_step(s1, s1, d1, block, GROUP, lane, half)
+    m2 = derivative_step(s2, s2, d2, block, GROUP + GROUP, lane, half)
     xs = (m0[2], m1[2], m2[2])
     d0 = _drive(gdata, lane, _E1_P, xs[_E1_J], vns[_E1_J], _E1_Q, xs[_E1_K], vns[_E1_K])
     d1 = _drive(gdata, lane, _E2_P, xs[_E2_J], vns[_E2_J], _E2_Q, xs[_E2_K], vns[_E2_K])
@@ -172,62 +138,38 @@ def _midpoint(block, gdata, cur, lane, half):
 
 
 @njit(cache=True, inline="always")
-def _store(block, s, lane, state):
-    block[s + lane] = state[0]
-    block[s + _OU + lane] = state[1]
-    block[s + _OX + lane] = state[2]
-    block[s + _OY + lane] = state[3]
-
-
-@njit(cache=True, inline="always")
 def _step(block, gdata, dt, cur, nxt, events):
     real = block.dtype.type
     half = real(0.5) * dt
     crossings = 0
-    for lane in range(_NL):
+    for lane in range(NL):
         s, m, d = _midpoint(block, gdata, cur, lane, half)
         # The three cells written out: a loop here would keep the compiler from vectorizing over lanes.
-        new = _derivative_step(s[0], m[0], d[0], block, _U(0), lane, dt)
-        _store(block, nxt, lane, new)
-        crossings += 1 if new[0] >= block[_OVP + lane] else 0
-        new = _derivative_step(s[1], m[1], d[1], block, _CELL, lane, dt)
-        _store(block, _CELL + nxt, lane, new)
-        crossings += 1 if new[0] >= block[_CELL + _OVP + lane] else 0
-        new = _derivative_step(s[2], m[2], d[2], block, _CELL + _CELL, lane, dt)
-        _store(block, _CELL + _CELL + nxt, lane, new)
-        crossings += 1 if new[0] >= block[_CELL + _CELL + _OVP + lane] else 0
+        new = derivative_step(s[0], m[0], d[0], block, U(0), lane, dt)
+        store_state(block, nxt, lane, new)
+        crossings += 1 if new[0] >= block[OVP + lane] else 0
+        new = derivative_step(s[1], m[1], d[1], block, GROUP, lane, dt)
+        store_state(block, GROUP + nxt, lane, new)
+        crossings += 1 if new[0] >= block[GROUP + OVP + lane] else 0
+        new = derivative_step(s[2], m[2], d[2], block, GROUP + GROUP, lane, dt)
+        store_state(block, GROUP + GROUP + nxt, lane, new)
+        crossings += 1 if new[0] >= block[GROUP + GROUP + OVP + lane] else 0
     if crossings == 0:
         return 0
     count = 0
-    for lane in range(_NL):
+    for lane in range(NL):
         for cell in range(N_CELLS):
-            o = _U(cell) * _CELL
-            if block[o + nxt + lane] >= block[o + _OVP + lane]:
-                _finish_spike(block, gdata, dt, cur, nxt, lane, cell, half)
+            o = U(cell) * GROUP
+            if block[o + nxt + lane] >= block[o + OVP + lane]:
+                # The vector loop kept no half-step drive: recomputed for this lane, the same numbers.
+                _, _, drives = _midpoint(block, gdata, cur, lane, half)
+                new, theta = finish_spike(block, o, lane, load_state(block, o + cur, lane),
+                                          load_state(block, o + nxt, lane), drives[cell], dt)  # fmt: skip
+                store_state(block, o + nxt, lane, new)
+                block[o + U(FRAC * LANES) + lane] = theta
                 events[count] = cell * LANES + lane
                 count += 1
     return count
-
-
-@njit(cache=True, inline="always")
-def _finish_spike(block, gdata, dt, cur, nxt, lane, cell, half):
-    # As advance: the crossing, the spike rule, the rest of the step from the reset state, with this cell's
-    # synaptic conductance frozen at its half-step value (recomputed here: the vector loop kept none).
-    real = block.dtype.type
-    _, _, drives = _midpoint(block, gdata, cur, lane, half)
-    drive = drives[cell]
-    o = _U(cell) * _CELL
-    v0, u0, x0, y0 = _load(block, o + cur, lane)
-    v1, u1, x1, y1 = _load(block, o + nxt, lane)
-    theta = (block[o + _OVP + lane] - v0) / (v1 - v0)
-    if theta < real(0.0):
-        theta = real(0.0)
-    reset = (block[o + _OC + lane], u0 + theta * (u1 - u0) + block[o + _OD + lane], x0 + theta * (x1 - x0),
-             y0 + theta * (y1 - y0) + real(1.0))  # fmt: skip
-    rest = (real(1.0) - theta) * dt
-    mid = _derivative_step(reset, reset, drive, block, o, lane, real(0.5) * rest)
-    _store(block, o + nxt, lane, _derivative_step(reset, mid, drive, block, o, lane, rest))
-    block[o + _OFRAC + lane] = theta
 
 
 @njit(cache=True)
@@ -239,9 +181,9 @@ def advance_latch_lanes(block, gdata, dt, events):
     """
     real = block.dtype.type  # every constant in the block's precision: a float64 one would promote the loop
     if block[_PARITY] == 0:
-        count = _step(block, gdata, real(dt), _SET0, _SET1, events)
+        count = _step(block, gdata, real(dt), SET0, SET1, events)
         block[_PARITY] = 1
     else:
-        count = _step(block, gdata, real(dt), _SET1, _SET0, events)
+        count = _step(block, gdata, real(dt), SET1, SET0, events)
         block[_PARITY] = 0
     return count

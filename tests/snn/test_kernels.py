@@ -48,6 +48,49 @@ def test_stepper_and_run_kernel_agree(ring):
     np.testing.assert_array_equal(sim.state, r.state)
 
 
+def test_run_is_bit_for_bit_advance_through_a_reversal_and_with_recording():
+    # run steps networks in a lane block with only the synapses of cells that have spiked; advance is the
+    # reference: the reverse ring joins at the stimulus, and a cell's x then decays in both the same way.
+    net = reversible_cpg()
+    pulses = [kick("A.E1", 10.0), kick("aversive", 1200.0)]
+    result = simulate(net, 2500.0, 0.5, pulses, record_every=3)
+    sim = Simulator(net, dt_ms=0.5)
+    i_ext = np.zeros(net.n_cells)
+    steps = [p.steps(0.5) for p in pulses]
+    spikes, trace = [], []
+    for step in range(5000):
+        i_ext[:] = 0.0
+        for pulse, (start, stop) in zip(pulses, steps, strict=True):
+            if start <= step < stop:
+                i_ext[net.index(pulse.label)] += pulse.amplitude_pA
+        sim.step(i_ext)
+        spikes += [(step + sim.spike_frac[i]) * 0.5 for i in np.flatnonzero(sim.spiked)]
+        if (step + 1) % 3 == 0:
+            trace.append(np.where(sim.spiked, net.params[:, P["Vp"]], sim.v))
+    np.testing.assert_array_equal(sim.state, result.state)
+    np.testing.assert_array_equal(np.sort(spikes), np.sort(result.spike_t_ms))
+    np.testing.assert_array_equal(np.array(trace), result.v)
+    reverse = [net.index(f"r{m}.E1") for m in "ABCD"]
+    assert np.isin(result.spike_cell, reverse).any()  # the reverse ring did take over
+
+
+@pytest.mark.parametrize("n_states", [21, 22])  # 63 cells fit one lane block, 66 step with advance
+def test_run_equals_stepping_on_either_side_of_the_lane_block_size(n_states):
+    from snn import state_machine
+
+    states = [f"s{k}" for k in range(n_states)]
+    net = state_machine(states, [(states[k], states[(k + 1) % n_states]) for k in range(n_states)])
+    result = simulate(net, 400.0, 0.5, [kick("s0.E1", 10.0)])
+    sim = Simulator(net, dt_ms=0.5)
+    i_ext = np.zeros(net.n_cells)
+    start, stop = kick("s0.E1", 10.0).steps(0.5)
+    for step in range(800):
+        i_ext[net.index("s0.E1")] = 4000.0 if start <= step < stop else 0.0
+        sim.step(i_ext)
+    np.testing.assert_array_equal(sim.state, result.state)
+    assert len(result.spike_t_ms) > 20
+
+
 def test_batch_is_bit_identical_to_single_network_runs():
     base = reversible_cpg()
     rng = np.random.default_rng(3)
