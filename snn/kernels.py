@@ -201,13 +201,17 @@ def _log_spikes(step, spiked, frac, count, spike_step, spike_cell, spike_frac):
 
 
 @njit(cache=True, inline="always")
+def _recording(step, record_every):
+    return record_every > 0 and (step + 1) % record_every == 0
+
+
+@njit(cache=True, inline="always")
 def _record(step, record_every, params, spiked, v, x, v_rec, x_rec):
-    if record_every > 0 and (step + 1) % record_every == 0:
-        r = step // record_every
-        if r < v_rec.shape[0]:
-            for i in range(v.shape[0]):
-                v_rec[r, i] = params[i, _VP] if spiked[i] else v[i]
-                x_rec[r, i] = x[i]
+    r = step // record_every
+    if r < v_rec.shape[0]:
+        for i in range(v.shape[0]):
+            v_rec[r, i] = params[i, _VP] if spiked[i] else v[i]
+            x_rec[r, i] = x[i]
 
 
 @njit(cache=True)
@@ -240,42 +244,40 @@ def run(v, u, x, y, params, colptr, rows, gdata, bias, pulse_cell, pulse_start, 
             _external_current(step, bias, pulse_cell, pulse_start, pulse_stop, pulse_amp, i_ext)
             if advance(v, u, x, y, params, colptr, rows, gdata, i_ext, dt, work, spiked, frac) > 0:
                 count = _log_spikes(step, spiked, frac, count, spike_step, spike_cell, spike_frac)
-            _record(step, record_every, params, spiked, v, x, v_rec, x_rec)
+            if _recording(step, record_every):
+                _record(step, record_every, params, spiked, v, x, v_rec, x_rec)
         return count
     block = np.zeros(N_FIELDS * LANES)
     block[VP * LANES : (VP + 1) * LANES] = np.inf
     drive = np.zeros(2 * LANES)
-    table = _synapse_table(colptr, rows, gdata)
-    for i in range(n):
-        if x[i] != 0.0 or y[i] != 0.0:
-            table[3][i] = 1.0
-    _restrict(table)
+    table = _synapse_table(colptr, rows, gdata, x, y)
     for i in range(n):
         put_cell(block, i, params[i], 0)
-        block[i], block[i + LANES], block[i + 2 * LANES], block[i + 3 * LANES] = v[i], u[i], x[i], y[i]
-    s = 0  # offset of the current state set
+        store_state(block, SET0, U(i), (v[i], u[i], x[i], y[i]))
+    s = SET0  # the current state set
     for step in range(n_steps):
         _external_current(step, bias, pulse_cell, pulse_start, pulse_stop, pulse_amp, i_ext)
-        if s == 0:
+        if s == SET0:
             spikes = _block_step(block, drive, i_ext, table, dt, SET0, SET1, spiked, frac)
         else:
             spikes = _block_step(block, drive, i_ext, table, dt, SET1, SET0, spiked, frac)
-        s = 4 * LANES - s
+        s = SET1 if s == SET0 else SET0
         if spikes > 0:
             count = _log_spikes(step, spiked, frac, count, spike_step, spike_cell, spike_frac)
-        if record_every > 0 and (step + 1) % record_every == 0:
+        if _recording(step, record_every):
             for i in range(n):
-                v[i], x[i] = block[s + i], block[s + 2 * LANES + i]
+                v[i], _, x[i], _ = load_state(block, s, U(i))
             _record(step, record_every, params, spiked, v, x, v_rec, x_rec)
     for i in range(n):
-        v[i], u[i], x[i], y[i] = block[s + i], block[s + LANES + i], block[s + 2 * LANES + i], block[s + 3 * LANES + i]
+        v[i], u[i], x[i], y[i] = load_state(block, s, U(i))
     return count
 
 
 @njit(cache=True)
-def _synapse_table(colptr, rows, gdata):
+def _synapse_table(colptr, rows, gdata, x, y):
     # The synapses grouped by postsynaptic cell, each group in increasing presynaptic order (advance's order),
-    # and room for the same table restricted to the cells that have been active (x != 0): the "live" ones.
+    # and the same table restricted to the "live" cells: those whose x or y is not 0 now (_block_step adds a
+    # cell at its first spike).
     n = colptr.shape[0] - 1
     rowptr = np.zeros(n + 1, dtype=np.int64)
     for p in range(rows.shape[0]):
@@ -291,7 +293,12 @@ def _synapse_table(colptr, rows, gdata):
             g[fill[rows[p]]] = gdata[p]
             fill[rows[p]] += 1
     live = np.zeros(n)
-    return rowptr, cols, g, live, np.zeros(n + 1, dtype=np.int64), np.empty_like(cols), np.empty_like(g)
+    for i in range(n):
+        if x[i] != 0.0 or y[i] != 0.0:
+            live[i] = 1.0
+    table = (rowptr, cols, g, live, np.zeros(n + 1, dtype=np.int64), np.empty_like(cols), np.empty_like(g))
+    _restrict(table)
+    return table
 
 
 @njit(cache=True)
@@ -349,6 +356,7 @@ def _block_step(block, drive, i_ext, table, dt, cur, nxt, spiked, frac):
     for i in range(n):
         spiked[i] = False
     if crossings > 0:
+        live = table[3]
         joined = False
         for i in range(n):
             if block[nxt + i] >= block[OVP + i]:
@@ -357,8 +365,8 @@ def _block_step(block, drive, i_ext, table, dt, cur, nxt, spiked, frac):
                 store_state(block, nxt, i, new)
                 spiked[i] = True
                 frac[i] = theta
-                if table[3][i] == 0.0:  # its first spike: its synapses count from the next step on
-                    table[3][i] = 1.0
+                if live[i] == 0.0:  # its first spike: its synapses count from the next step on
+                    live[i] = 1.0
                     joined = True
         if joined:
             _restrict(table)

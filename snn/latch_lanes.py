@@ -29,8 +29,11 @@ from snn.lanes import (
     NL,
     OC,
     OD,
+    OFRAC,
+    OU,
     OVN,
     OVP,
+    OY,
     SET0,
     SET1,
     U,
@@ -102,8 +105,8 @@ def spike_lane(block, cell, lane):
     o = U(cell) * GROUP
     s = o + _current(block)
     block[s + lane] = block[o + OC + lane]
-    block[s + U(LANES) + lane] += block[o + OD + lane]
-    block[s + U(3 * LANES) + lane] += 1
+    block[s + OU + lane] += block[o + OD + lane]
+    block[s + OY + lane] += 1
 
 
 @njit(cache=True, inline="always")
@@ -166,7 +169,7 @@ def _step(block, gdata, dt, cur, nxt, events):
                 new, theta = finish_spike(block, o, lane, load_state(block, o + cur, lane),
                                           load_state(block, o + nxt, lane), drives[cell], dt)  # fmt: skip
                 store_state(block, o + nxt, lane, new)
-                block[o + U(FRAC * LANES) + lane] = theta
+                block[o + OFRAC + lane] = theta
                 events[count] = cell * LANES + lane
                 count += 1
     return count

@@ -192,6 +192,12 @@ def time_decision_after(tr):
 
 
 @njit(cache=True)
+def _due_step(tr, start, dt):
+    # From this step on track_time is asked every step, as in classify_one (conservative by a step).
+    return start + int(time_decision_after(tr) / dt) - 1
+
+
+@njit(cache=True)
 def _load_lane(c, lane, params_all, gdata_all, block, gdata, tr):
     load_lane(block, gdata, lane, params_all[c], gdata_all[c])
     spike_lane(block, E1, lane)  # the set spike at t = 0
@@ -230,7 +236,7 @@ def _classify_range(params_all, gdata_all, dt, dtype, outcomes, periods, lo, hi)
         if following < hi:
             module[lane] = following
             following += 1
-        due[lane] = int(time_decision_after(trackers[lane]) / dt) - 1
+        due[lane] = _due_step(trackers[lane], 0, dt)
     active = min(LANES, hi - lo)
     next_due = due.min()
     step = 0
@@ -276,8 +282,7 @@ def _classify_range(params_all, gdata_all, dt, dtype, outcomes, periods, lo, hi)
                     module[lane] = -1
                     active -= 1
                     continue
-            # Conservative by a step: from then on track_time runs every step, as in classify_one.
-            due[lane] = start[lane] + int(time_decision_after(tr) / dt) - 1
+            due[lane] = _due_step(tr, start[lane], dt)
         next_due = 1 << 62
         for lane in range(LANES):
             if module[lane] >= 0 and due[lane] < next_due:
@@ -285,12 +290,12 @@ def _classify_range(params_all, gdata_all, dt, dtype, outcomes, periods, lo, hi)
 
 
 @njit(parallel=True, cache=True)
-def classify_lanes_kernel(params, gdata, dt, dtype, block, outcomes, periods):
-    """The batch classifier: blocks of ``block`` modules in parallel, each block through lockstep lanes."""
+def classify_lanes_kernel(params, gdata, dt, dtype, range_size, outcomes, periods):
+    """The batch classifier: ranges of ``range_size`` modules in parallel, each through lockstep lanes."""
     m = params.shape[0]
-    n_blocks = (m + block - 1) // block
-    for b in prange(n_blocks):
-        _classify_range(params, gdata, dt, dtype, outcomes, periods, b * block, min(m, (b + 1) * block))
+    n_ranges = (m + range_size - 1) // range_size
+    for b in prange(n_ranges):
+        _classify_range(params, gdata, dt, dtype, outcomes, periods, b * range_size, min(m, (b + 1) * range_size))
 
 
 @dataclass(frozen=True)
@@ -338,10 +343,11 @@ def classify(batch: ModuleBatch, dt_ms: float = DT_MS, single: bool = True) -> t
     params = np.ascontiguousarray(batch.params, dtype=np.float64)
     outcomes = np.empty(len(batch), dtype=np.int64)
     periods = np.empty(len(batch))
-    # A few blocks per thread balance the load; long blocks keep the lanes full (a block's tail runs part-empty).
-    block = int(np.clip(np.ceil(len(batch) / (4 * numba.get_num_threads())), 2 * LANES, 8192))
+    # A few ranges per thread balance the load; long ranges keep the lanes full (a range's tail runs part-empty).
+    range_size = int(np.clip(np.ceil(len(batch) / (4 * numba.get_num_threads())), 2 * LANES, 8192))
     dtype = np.float32 if single else np.float64
-    classify_lanes_kernel(params, np.ascontiguousarray(batch.gdata()), float(dt_ms), dtype, block, outcomes, periods)
+    gdata = np.ascontiguousarray(batch.gdata())
+    classify_lanes_kernel(params, gdata, float(dt_ms), dtype, range_size, outcomes, periods)
     return outcomes, periods
 
 
