@@ -340,10 +340,10 @@ def ranges(
     if out is not None:
         frame = pd.DataFrame([{"parameter": r.parameter, "min": r.low, "nominal": r.nominal, "max": r.high,
                                "unit": r.unit} for r in found])  # fmt: skip
-        out.parent.mkdir(parents=True, exist_ok=True)
-        part = out.with_name(f".{out.name}.part")
-        frame.to_csv(part, index=False)
-        os.replace(part, out)
+        from server.atomic import atomic_folder
+
+        with atomic_folder(out.parent) as tmp:  # the CSV appears whole or not at all
+            frame.to_csv(tmp / out.name, index=False)
         typer.echo(f"wrote {out}")
 
 

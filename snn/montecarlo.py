@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import math
 import os
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -87,9 +88,10 @@ def _chunk_path(folder: Path, start: int) -> Path:
     return folder / "chunks" / f"chunk-{start:010d}.parquet"
 
 
-def _write_atomic(frame: pd.DataFrame, path: Path) -> None:
+def _write_atomic(path: Path, write: Callable[[Path], object]) -> None:
+    # Written under a temporary name, then renamed: a crash never leaves half a file under the real name.
     part = path.with_suffix(".part")
-    frame.to_parquet(part, index=False)
+    write(part)
     os.replace(part, path)
 
 
@@ -139,7 +141,8 @@ def run(experiment: Experiment, out: Path, scheduler: str | None = None, progres
                       disable=not progress, desc=f"montecarlo {experiment.variant}") as bar:  # fmt: skip
                 for future in as_completed(futures):
                     frame = future.result()
-                    _write_atomic(frame, _chunk_path(out, int(frame["sample"].iloc[0])))
+                    _write_atomic(_chunk_path(out, int(frame["sample"].iloc[0])),
+                                  lambda p, frame=frame: frame.to_parquet(p, index=False))  # fmt: skip
                     bar.update(len(frame))
         finally:
             client.close()
@@ -160,8 +163,6 @@ def summarize(experiment: Experiment, out: Path) -> dict:
                "ci95": [low, high], "seed": experiment.seed, "spread": experiment.spread,
                "failure_reasons": {r: int(reasons.get(r, 0)) for r in OUTCOMES if r != "viable"},
                "dt_ms": experiment.dt_ms}  # fmt: skip
-    _write_atomic(samples, out / "samples.parquet")
-    part = out / "summary.json.part"
-    part.write_text(json.dumps(summary, indent=2) + "\n")
-    os.replace(part, out / "summary.json")
+    _write_atomic(out / "samples.parquet", lambda p: samples.to_parquet(p, index=False))
+    _write_atomic(out / "summary.json", lambda p: p.write_text(json.dumps(summary, indent=2) + "\n"))
     return summary
