@@ -6,10 +6,11 @@ cpgbot: random 10 % variations (independent variant) on the batch
 classifier with both cores (numba threads), compile excluded, best of 3;
 the projected time for one million. Brian2 2.9 (its own venv, runtime mode, cython
 target): the same modules as one network of 3 m cells, the same equations,
-step and method, set at t = 0, run for 500 ms, one I spike forced in every
-module, 200 ms more, best of 3; its spikes are classified with cpgbot's
-rules (the reset test at 500 ms instead of at convergence). Both rates count the
-simulation and the classification. Agreement: the batch classifier against
+step and method, set at t = 0, run for 500 ms at their own G_rst, then
+800 ms with G_rst raised by cpgbot's ladder at every E1 spike until I fires
+(the reset test, begun at 500 ms for all instead of at each module's
+convergence), best of 3; its spikes are classified with cpgbot's rules.
+Both rates count the simulation and the classification. Agreement: the batch classifier against
 the adaptive reference solver on ``--agreement`` variations. Last line JSON.
 """
 
@@ -33,8 +34,12 @@ from snn.analysis.variation import draw  # noqa: E402
 from snn.cells import PARAM_NAMES  # noqa: E402
 from snn.circuits import latch  # noqa: E402
 from snn.viability import (  # noqa: E402
+    CYCLING,
     DT_MS,
+    G_RST_CAP_NS,
     OUTCOMES,
+    QUIET_MS,
+    RAISE_FACTOR,
     UNDECIDED,
     VIABLE,
     classify,
@@ -44,34 +49,34 @@ from snn.viability import (  # noqa: E402
     track_spike,
 )
 
-SET_MS, AFTER_MS = 500.0, 200.0
+SET_MS, AFTER_MS = 500.0, 800.0
 #: Both sides report their best of this many runs (the machine is shared and noisy).
 REPEATS = 3
 
 
-def brian2_outcomes(i: np.ndarray, t: np.ndarray, m: int) -> np.ndarray:
-    """cpgbot's decision rules on Brian2's spikes of m modules (reset forced at SET_MS)."""
+def brian2_outcomes(i: np.ndarray, t: np.ndarray, m: int, g_rst: np.ndarray) -> np.ndarray:
+    """cpgbot's decision rules on Brian2's spikes of m modules (G_rst raised from SET_MS on)."""
     out = np.empty(m, dtype=np.int64)
     order = np.lexsort((t, i // 3))
     i, t = i[order], t[order]
     bounds = np.searchsorted(i // 3, np.arange(m + 1))
-    tr = new_trackers(1)
+    tr = new_trackers(g_rst[:1])
     for k in range(m):
         cells, times = i[bounds[k] : bounds[k + 1]] % 3, t[bounds[k] : bounds[k + 1]]
-        new_tracker(tr)
+        new_tracker(tr, g_rst[k])
         outcome = UNDECIDED
         for cell, ts in zip(cells, times, strict=True):
             if ts >= SET_MS:
                 break
             outcome = track_spike(tr, int(cell), float(ts))
-            if outcome != UNDECIDED or tr[0]["resetting"]:  # decided, or converged (the reset test follows)
+            if outcome != UNDECIDED or tr[0]["phase"] != CYCLING:  # decided, or converged (the reset test follows)
                 break
         if outcome == UNDECIDED:
             # Brian2 puts each spike at the end of its step: periods jitter by a step, so convergence is judged
             # to 2.5 steps there (cpgbot's in-step spike times converge to TOL_MS).
             e1 = times[(cells == 0) & (times < SET_MS)]
             periods = np.diff(e1)[-4:]
-            converged = tr[0]["resetting"] or (
+            converged = tr[0]["phase"] != CYCLING or (
                 periods.size == 4 and np.ptp(periods) < 2.5 * DT_MS and periods.min() > 5.0
             )
             if not converged:
@@ -82,8 +87,9 @@ def brian2_outcomes(i: np.ndarray, t: np.ndarray, m: int) -> np.ndarray:
                     else (OUTCOMES.index("chaotic"))
                 )
             else:
-                late = times[(cells != 2) & (times > SET_MS + AFTER_MS - 100.0)]
-                outcome = VIABLE if late.size == 0 else OUTCOMES.index("not_resettable")
+                reset = times[(cells == 2) & (times >= SET_MS)]  # I's spikes under the raised G_rst
+                late = times[(cells != 2) & (times > SET_MS + AFTER_MS - QUIET_MS)]
+                outcome = VIABLE if reset.size and late.size == 0 else OUTCOMES.index("not_resettable")
         out[k] = outcome
     return out
 
@@ -99,6 +105,8 @@ def run_brian2(batch, m: int) -> tuple[float, np.ndarray]:
         "dt_ms": DT_MS,
         "set_ms": SET_MS,
         "after_ms": AFTER_MS,
+        "raise_factor": RAISE_FACTOR,
+        "cap_nS": G_RST_CAP_NS,
         "repeats": REPEATS,
         "pre": pre,
         "post": post,
@@ -113,7 +121,7 @@ def run_brian2(batch, m: int) -> tuple[float, np.ndarray]:
         raise SystemExit(f"Brian2 failed:\n{done.stderr[-3000:]}")
     result = json.loads(done.stdout.strip().splitlines()[-1])
     t0 = time.perf_counter()
-    outcomes = brian2_outcomes(np.array(result["i"]), np.array(result["t_ms"]), m)
+    outcomes = brian2_outcomes(np.array(result["i"]), np.array(result["t_ms"]), m, batch.G_rst[:m])
     return result["wall_s"] + (time.perf_counter() - t0), outcomes
 
 

@@ -98,6 +98,13 @@ def load_lane(block, gdata, lane, params, g):
 
 
 @njit(cache=True)
+def set_reset_conductance(gdata, lane, g_rst):
+    """Set G_rst (nS), both inputs of I (E1 -> I and E2 -> I), of one lane from the next step on."""
+    gdata[_I_P * LANES + lane] = g_rst
+    gdata[_I_Q * LANES + lane] = g_rst
+
+
+@njit(cache=True)
 def spike_lane(block, cell, lane):
     """The spike rule (``snn.midpoint.spike_reset``) applied now to one cell of one lane (a forced spike)."""
     o = U(cell) * GROUP

@@ -12,16 +12,25 @@ spiking limit cycle. The module is then viable when
 3. it does not reset itself: I never fires while it cycles (``SELF_RESET``),
 4. E1 and E2 stay synchronized, one E2 spike per E1 spike, and the returns
    converge (otherwise ``CHAOTIC``: a desynchronized or chaotic attractor),
-5. G_inh breaks the cycle: an I spike forced at a return (the reset that a
-   G_rst raised to the self-reset point would produce) silences the module
-   within ``RESET_LIMIT_MS`` (otherwise ``NOT_RESETTABLE``).
+5. it is resettable by its own interneuron (otherwise ``NOT_RESETTABLE``):
+   left on its limit cycle, G_rst (both E -> I synapses) is raised by
+   ``RAISE_FACTOR`` at every E1 return, from the module's own value up to
+   ``G_RST_CAP_NS``, until I fires: the module has reset itself. From then
+   on G_rst stays there, and I fires wherever and as often as the module's
+   own activity drives it; the reset has broken the cycle when E1 and E2
+   then fall silent for ``QUIET_MS`` within ``RESET_LIMIT_MS`` of it. A
+   module whose I never fires up to the cap is not resettable either.
+
+Until I fires, G_rst cannot change E1 and E2 (I is their only input from
+it), so the raising leaves the limit cycle as it was.
 
 The rules live in one small state machine (``track_spike``/``track_time``)
-that both classifiers feed with spike times: the batch classifier on the
-fixed-step kernel (``latch_lanes``, spike times refined within the step;
-each module stops as soon as its fate is clear) and the single-module one on
-the adaptive reference solver. A tracker's state is a record of named fields
-(``TRACKER``).
+that both classifiers feed with spike times and ask, after each spike,
+whether G_rst must change (``g_changed``, the new value in ``g_rst``): the
+batch classifier on the fixed-step kernel (``latch_lanes``, spike times
+refined within the step; each module stops as soon as its fate is clear)
+and the single-module one on the adaptive reference solver. A tracker's
+state is a record of named fields (``TRACKER``).
 """
 
 from __future__ import annotations
@@ -34,13 +43,23 @@ from numba import njit, prange
 
 from snn.cells import LTS, N_PARAMS, RS, CellType, ModelError, Param
 from snn.circuits import G_EXC, G_INH, G_RST, latch
-from snn.latch_lanes import LANES, advance_latch_lanes, frac_at, load_lane, new_block, spike_lane
+from snn.latch_lanes import (
+    LANES,
+    advance_latch_lanes,
+    frac_at,
+    load_lane,
+    new_block,
+    set_reset_conductance,
+    spike_lane,
+)
 from snn.midpoint import spike_reset
 
 OUTCOMES = ("viable", "no_cycle", "fast", "self_reset", "chaotic", "not_resettable")
 VIABLE, NO_CYCLE, FAST, SELF_RESET, CHAOTIC, NOT_RESETTABLE = range(6)
 UNDECIDED = -1
 E1, E2, INH = 0, 1, 2
+#: The phases of a classification: converging on the limit cycle, raising G_rst, waiting for the reset's effect.
+CYCLING, RAISING, RESETTING = 0, 1, 2
 
 #: Successive returns agreeing to this (ms) count as converged ...
 TOL_MS = 0.02
@@ -51,9 +70,16 @@ MAX_RETURNS = 150
 MAX_MS = 4000.0
 #: No E1 spike for this long (ms) while cycling: the module fell silent.
 SILENCE_MS = 300.0
-#: After the forced I spike: silent this long (ms) means reset; still spiking this long after it, not reset.
+#: After the module's own reset (its first I spike): silent this long (ms) means the cycle is broken ...
 QUIET_MS = 100.0
+#: ... and E1 or E2 still firing this long (ms) after it means it is not.
 RESET_LIMIT_MS = 400.0
+#: While it is raised, G_rst is multiplied by this at each E1 return (one return per value) ...
+RAISE_FACTOR = 1.1
+#: ... starting from the module's own G_rst (or this, nS, when that is smaller) ...
+RAISE_FROM_NS = 1.0
+#: ... up to this (nS); a module whose I has not fired in one return there is not resettable.
+G_RST_CAP_NS = 100.0
 MIN_PERIOD_MS = 5.0
 #: The batch classifier's step (ms).
 DT_MS = 0.02
@@ -61,8 +87,9 @@ DT_MS = 0.02
 #: The state of one module's classification (a record per module; numba reads and writes the fields in place).
 TRACKER = np.dtype(
     [
-        ("resetting", np.bool_),  # the cycle converged and the reset was forced: now waiting for silence
-        ("reset_now", np.bool_),  # set by track_spike: the caller forces the I spike now
+        ("phase", np.int64),  # CYCLING, RAISING or RESETTING
+        ("g_rst", np.float64),  # the module's G_rst now (nS): its own, then raised
+        ("g_changed", np.bool_),  # set by track_spike: the caller sets both E -> I conductances to g_rst now
         ("t_e1", np.float64),  # the last E1 spike (ms)
         ("period", np.float64),  # the last E1-to-E1 interval (ms; -1 before the second E1 spike)
         ("lag", np.float64),  # the E1-to-E2 lag of the previous return (ms; -1 none)
@@ -70,26 +97,27 @@ TRACKER = np.dtype(
         ("e2_count", np.int64),  # E2 spikes since the last E1 spike
         ("stable", np.int64),  # returns in a row that agreed with the previous one
         ("returns", np.int64),  # E1 returns so far
-        ("t_reset", np.float64),  # when the reset was forced (ms)
+        ("t_reset", np.float64),  # when the module reset itself: I's first spike (ms)
         ("t_e", np.float64),  # the last E1 or E2 spike (ms)
     ]
 )
 
 
-def new_trackers(m: int) -> np.ndarray:
-    """``m`` trackers, each ready for a module whose E1 has just spiked at t = 0."""
-    trackers = np.zeros(m, dtype=TRACKER)
-    for k in range(m):
-        new_tracker(trackers[k : k + 1])
+def new_trackers(g_rst: np.ndarray) -> np.ndarray:
+    """One tracker per module of G_rst ``g_rst`` (nS), each ready for a module whose E1 has just spiked at t = 0."""
+    trackers = np.zeros(len(g_rst), dtype=TRACKER)
+    for k, g in enumerate(g_rst):
+        new_tracker(trackers[k : k + 1], float(g))
     return trackers
 
 
 @njit(cache=True)
-def new_tracker(trackers):
-    """Reset the tracker ``trackers[0]`` for a module whose E1 has just spiked at t = 0."""
+def new_tracker(trackers, g_rst):
+    """Reset the tracker ``trackers[0]`` for a module of G_rst ``g_rst`` (nS) whose E1 has just spiked at t = 0."""
     tr = trackers[0]
-    tr.resetting = False
-    tr.reset_now = False
+    tr.phase = CYCLING
+    tr.g_rst = g_rst
+    tr.g_changed = False
     tr.t_e1 = 0.0
     tr.period = -1.0
     tr.lag = -1.0
@@ -102,15 +130,34 @@ def new_tracker(trackers):
 
 
 @njit(cache=True)
+def _raise(tr):
+    # The next value of G_rst while it is raised; False when it is already at the cap.
+    if tr.g_rst >= G_RST_CAP_NS:
+        return False
+    tr.g_rst = min(max(tr.g_rst * RAISE_FACTOR, RAISE_FROM_NS), G_RST_CAP_NS)
+    tr.g_changed = True
+    return True
+
+
+@njit(cache=True)
 def track_spike(trackers, cell, t):
     """Feed one spike (cell 0 E1, 1 E2, 2 I at t ms, in time order) to ``trackers[0]``; an outcome or UNDECIDED.
 
-    Sets ``reset_now`` when the cycle has converged: the caller then forces one I spike.
+    Sets ``g_changed`` when G_rst must change: the caller then sets both E -> I conductances to ``g_rst``.
     """
     tr = trackers[0]
-    if tr.resetting:
+    if tr.phase == RESETTING:
         if cell != INH:
             tr.t_e = t
+        return UNDECIDED
+    if tr.phase == RAISING:
+        if cell == INH:
+            tr.phase = RESETTING  # the module has reset itself
+            tr.t_reset = t
+            return UNDECIDED
+        tr.t_e = t
+        if cell == E1 and not _raise(tr):
+            return NOT_RESETTABLE  # a whole return at the cap and I never fired
         return UNDECIDED
     if cell == INH:
         return SELF_RESET
@@ -136,9 +183,9 @@ def track_spike(trackers, cell, t):
     if tr.stable >= STABLE_RETURNS:
         if period <= MIN_PERIOD_MS:
             return FAST
-        tr.resetting = True
-        tr.t_reset = t
-        tr.reset_now = True
+        tr.phase = RAISING
+        if not _raise(tr):
+            return NOT_RESETTABLE  # its own G_rst is at the cap already, and I has not fired
         return UNDECIDED
     if tr.returns >= MAX_RETURNS:
         return CHAOTIC
@@ -149,10 +196,11 @@ def track_spike(trackers, cell, t):
 def track_time(trackers, t):
     """Decisions that time alone makes (silence, time-outs) for ``trackers[0]`` at t ms; an outcome or UNDECIDED."""
     tr = trackers[0]
-    if not tr.resetting:
+    if tr.phase != RESETTING:
+        # While G_rst is raised E1 and E2 cycle as before, so silence cannot come (unless the numbers broke).
         if t - tr.t_e > SILENCE_MS:
             return NO_CYCLE
-        if t > MAX_MS:
+        if tr.phase == CYCLING and t > MAX_MS:
             return CHAOTIC
         return UNDECIDED
     if t - max(tr.t_e, tr.t_reset) >= QUIET_MS:
@@ -166,8 +214,10 @@ def track_time(trackers, t):
 def time_decision_after(trackers):
     """The time (ms) before which ``track_time`` cannot decide for ``trackers[0]``, unless a spike comes."""
     tr = trackers[0]
-    if not tr.resetting:
+    if tr.phase == CYCLING:
         return min(tr.t_e + SILENCE_MS, MAX_MS)
+    if tr.phase == RAISING:
+        return tr.t_e + SILENCE_MS
     return min(max(tr.t_e, tr.t_reset) + QUIET_MS, tr.t_reset + RESET_LIMIT_MS)
 
 
@@ -178,10 +228,10 @@ def _due_step(tr, start, dt):
 
 
 @njit(cache=True)
-def _load_lane(c, lane, params_all, gdata_all, block, gdata, tr):
+def _load_lane(c, lane, params_all, gdata_all, g_rst_all, block, gdata, tr):
     load_lane(block, gdata, lane, params_all[c], gdata_all[c])
     spike_lane(block, E1, lane)  # the set spike at t = 0
-    new_tracker(tr)
+    new_tracker(tr, g_rst_all[c])
 
 
 @njit(cache=True)
@@ -194,7 +244,7 @@ def _in_time_order(block, lane, cells, count):
 
 
 @njit(cache=True)
-def _classify_range(params_all, gdata_all, dt, dtype, outcomes, periods, lo, hi):
+def _classify_range(params_all, gdata_all, g_rst_all, dt, dtype, outcomes, periods, lo, hi):
     """Modules lo..hi through LANES lanes in lockstep; a decided module's lane takes the next one at once.
 
     Per lane this is a one-module loop over ``kernels.advance`` exactly (tests/snn/test_viability.py holds
@@ -214,7 +264,14 @@ def _classify_range(params_all, gdata_all, dt, dtype, outcomes, periods, lo, hi)
     for lane in range(LANES):
         # An idle lane repeats a real module so that it computes finite numbers; its result is ignored.
         _load_lane(
-            following if following < hi else lo, lane, params_all, gdata_all, block, gdata, trackers[lane : lane + 1]
+            following if following < hi else lo,
+            lane,
+            params_all,
+            gdata_all,
+            g_rst_all,
+            block,
+            gdata,
+            trackers[lane : lane + 1],
         )
         if following < hi:
             module[lane] = following
@@ -249,16 +306,16 @@ def _classify_range(params_all, gdata_all, dt, dtype, outcomes, periods, lo, hi)
                 if outcome != UNDECIDED:
                     break
             if outcome == UNDECIDED:
-                if tr[0].reset_now:
-                    tr[0].reset_now = False
-                    spike_lane(block, INH, lane)
+                if tr[0].g_changed:
+                    tr[0].g_changed = False
+                    set_reset_conductance(gdata, lane, tr[0].g_rst)
                 outcome = track_time(tr, (step - start[lane]) * dt)
             if outcome != UNDECIDED:
                 outcomes[c] = outcome
                 periods[c] = tr[0].period
                 if following < hi:
                     module[lane] = following
-                    _load_lane(following, lane, params_all, gdata_all, block, gdata, tr)
+                    _load_lane(following, lane, params_all, gdata_all, g_rst_all, block, gdata, tr)
                     following += 1
                     start[lane] = step
                 else:
@@ -273,12 +330,13 @@ def _classify_range(params_all, gdata_all, dt, dtype, outcomes, periods, lo, hi)
 
 
 @njit(parallel=True, cache=True)
-def classify_lanes_kernel(params, gdata, dt, dtype, range_size, outcomes, periods):
+def classify_lanes_kernel(params, gdata, g_rst, dt, dtype, range_size, outcomes, periods):
     """The batch classifier: ranges of ``range_size`` modules in parallel, each through lockstep lanes."""
     m = params.shape[0]
     n_ranges = (m + range_size - 1) // range_size
     for b in prange(n_ranges):
-        _classify_range(params, gdata, dt, dtype, outcomes, periods, b * range_size, min(m, (b + 1) * range_size))
+        lo, hi = b * range_size, min(m, (b + 1) * range_size)
+        _classify_range(params, gdata, g_rst, dt, dtype, outcomes, periods, lo, hi)
 
 
 @dataclass(frozen=True)
@@ -330,7 +388,8 @@ def classify(batch: ModuleBatch, dt_ms: float = DT_MS, single: bool = True) -> t
     range_size = int(np.clip(np.ceil(len(batch) / (4 * numba.get_num_threads())), 2 * LANES, 8192))
     dtype = np.float32 if single else np.float64
     gdata = np.ascontiguousarray(batch.gdata())
-    classify_lanes_kernel(params, gdata, float(dt_ms), dtype, range_size, outcomes, periods)
+    g_rst = np.ascontiguousarray(batch.G_rst, dtype=np.float64)
+    classify_lanes_kernel(params, gdata, g_rst, float(dt_ms), dtype, range_size, outcomes, periods)
     return outcomes, periods
 
 
@@ -346,8 +405,8 @@ def classify_reference(
     G_inh: float = G_INH,
     G_rst: float = G_RST,
     segment_ms: float = 25.0,
-    rtol: float = 1e-9,
-    atol: float = 1e-9,
+    rtol: float = 1e-10,
+    atol: float = 1e-10,
 ) -> tuple[int, float]:
     """Classify one module (params (3, N_PARAMS) of E1, E2, I) with the adaptive reference solver.
 
@@ -355,32 +414,41 @@ def classify_reference(
     """
     from snn.reference import reference_simulate
 
-    base = latch(G_exc=G_exc, G_inh=G_inh, G_rst=G_rst)
-    network = base.with_cells([CellType.from_row(label, row) for label, row in zip(base.labels, params, strict=True)])
+    cells = None
+
+    def with_reset_conductance(g: float):
+        # The module with both E -> I synapses at g nS (the cells stay as given).
+        nonlocal cells
+        base = latch(G_exc=G_exc, G_inh=G_inh, G_rst=g)
+        if cells is None:
+            cells = [CellType.from_row(label, row) for label, row in zip(base.labels, params, strict=True)]
+        return base.with_cells(cells)
+
+    network = with_reset_conductance(G_rst)
     p = network.params
     state = np.zeros((4, 3))
     state[0] = p[:, Param.VR]
     state[:, E1] = _spike(state[:, E1], p[E1])  # the set spike at t = 0
-    tr = new_trackers(1)
+    tr = new_trackers(np.array([G_rst]))
     t = 0.0
     while True:
         result = reference_simulate(network, segment_ms, state=state, rtol=rtol, atol=atol)
-        reset_at = None
+        change_at = None
         for ts, cell in zip(result.spike_t_ms, result.spike_cell, strict=True):
             outcome = track_time(tr, t + ts)
             if outcome == UNDECIDED:
                 outcome = track_spike(tr, int(cell), t + ts)
             if outcome != UNDECIDED:
                 return int(outcome), float(tr[0]["period"])
-            if tr[0]["reset_now"]:
-                reset_at = ts
+            if tr[0]["g_changed"]:
+                change_at = ts
                 break
-        if reset_at is not None:
-            # Back to the converged return, exactly, and force the I spike there.
-            tr[0]["reset_now"] = False
-            state = reference_simulate(network, reset_at + 1e-9, state=state, rtol=rtol, atol=atol).state.copy()
-            state[:, INH] = _spike(state[:, INH], p[INH])
-            t += reset_at + 1e-9
+        if change_at is not None:
+            # Back to the spike, exactly, and change G_rst there.
+            tr[0]["g_changed"] = False
+            state = reference_simulate(network, change_at + 1e-9, state=state, rtol=rtol, atol=atol).state.copy()
+            network = with_reset_conductance(float(tr[0]["g_rst"]))
+            t += change_at + 1e-9
             continue
         state = result.state
         t += segment_ms

@@ -4,7 +4,7 @@ import numpy as np
 
 from hardware.kinematics import body_displacement_cm, marker_positions_cm
 
-#: The pose each phase of the forward gait moves to (SPEC's four phases A-D), extensions z1..z4.
+#: The pose each phase of the forward gait moves to (the four phases A-D of docs/model.md), extensions z1..z4.
 PHASE_TARGETS = np.array([[1.0, 0.0, 0.0, 1.0], [1.0, 1.0, 0.0, 0.0], [0.0, 1.0, 1.0, 0.0], [0.0, 0.0, 1.0, 1.0]])
 
 

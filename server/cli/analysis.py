@@ -12,11 +12,16 @@ from server.cli.common import fail
 
 def ranges(
     out: Annotated[
-        Path | None, typer.Option(help="Also write the table as CSV (parameter,min,nominal,max,unit).")
+        Path | None,
+        typer.Option(help="Also write the table as CSV (parameter,min,nominal,max,unit,min_reason,max_reason)."),
     ] = None,
     dt: Annotated[float, typer.Option(help="Classifier step (ms).")] = 0.02,
 ) -> None:
-    """One-at-a-time parameter ranges of the latch module (Poincaré viability, bisection to 3 digits)."""
+    """One-at-a-time parameter ranges of the latch module (Poincaré viability, bisection to 3 digits).
+
+    Each bound's reason is the failure just past it (no_cycle, fast,
+    self_reset, chaotic, not_resettable), domain_edge or not_reached.
+    """
     import pandas as pd
     from rich.console import Console
     from rich.table import Table
@@ -34,15 +39,29 @@ def ranges(
             ),
         )
     table = Table(title="Latch module: one-at-a-time viable ranges (E1 and E2 together)")
-    for column in ("parameter", "min", "nominal", "max", "unit", "note"):
-        table.add_column(column, justify="right" if column in ("min", "nominal", "max") else "left")
+    for column in ("parameter", "below min", "min", "nominal", "max", "above max", "unit"):
+        table.add_column(column, justify="right" if column in ("min", "nominal", "max", "below min") else "left")
     for r in found:
-        table.add_row(r.parameter, f"{r.low:g}", f"{r.nominal:g}", f"{r.high:g}", r.unit, r.note)
+        table.add_row(r.parameter, r.low_reason, f"{r.low:g}", f"{r.nominal:g}", f"{r.high:g}", r.high_reason, r.unit)
     Console().print(table)
+    Console().print(
+        "below min / above max: how the module fails just past the bound (no_cycle, fast, self_reset, chaotic, "
+        "not_resettable); domain_edge: it still works at the edge of the parameter's domain; not_reached: it "
+        "never fails within the search (200 mV for a voltage, 100x the nominal value otherwise). "
+        "docs/robustness.md explains each."
+    )
     if out is not None:
         frame = pd.DataFrame(
             [
-                {"parameter": r.parameter, "min": r.low, "nominal": r.nominal, "max": r.high, "unit": r.unit}
+                {
+                    "parameter": r.parameter,
+                    "min": r.low,
+                    "nominal": r.nominal,
+                    "max": r.high,
+                    "unit": r.unit,
+                    "min_reason": r.low_reason,
+                    "max_reason": r.high_reason,
+                }
                 for r in found
             ]
         )
@@ -54,7 +73,9 @@ def ranges(
 
 
 def montecarlo(
-    variant: Annotated[str, typer.Option(help="one (E1 varies), same (E1 and E2 alike) or independent.")],
+    variant: Annotated[
+        str, typer.Option(help="one (E1 varies, E2 nominal), same (E1 and E2 alike) or independent (each its own).")
+    ],
     samples: Annotated[int, typer.Option(help="Number of random modules.")],
     out: Annotated[Path, typer.Option(help="Folder for summary.json, samples.parquet and the finished chunks.")],
     spread: Annotated[float, typer.Option(help="Size of the variation, in (0, 1].")] = 0.10,
@@ -65,20 +86,25 @@ def montecarlo(
     chunk_size: Annotated[int, typer.Option(help="Modules per Dask task.")] = 2000,
     dt: Annotated[float, typer.Option(help="Classifier step (ms).")] = 0.02,
 ) -> None:
-    """The Monte Carlo experiment of SPEC section 8, on Dask; rerun after a crash to finish what is missing."""
+    """The Monte Carlo experiment of docs/model.md §8, on Dask; rerun after a crash to finish what is missing."""
+    import time
+
     from snn.analysis.montecarlo import Experiment, MonteCarloError, run
 
     if not 0 < dt <= 0.1:
         fail(f"--dt {dt}: the classifier needs a fine step, 0 < dt <= 0.1 ms")
+    started = time.perf_counter()
     try:
         experiment = Experiment(variant, samples, spread, seed, chunk_size, dt)
         summary = run(experiment, out, scheduler)
     except MonteCarloError as error:
         fail(str(error))
     low, high = summary["ci95"]
+    reasons = ", ".join(f"{name} {count}" for name, count in summary["failure_reasons"].items() if count)
     typer.echo(
-        f"{summary['variant']}: {summary['failures']} of {summary['samples']} modules fail "
-        f"({100 * summary['failure_rate']:.3f} %, 95 % CI {100 * low:.3f}-{100 * high:.3f} %); wrote {out}"
+        f"{summary['variant']} (varies {summary['varied']}): {summary['failures']} of {summary['samples']} "
+        f"modules fail ({100 * summary['failure_rate']:.3f} %, 95 % CI {100 * low:.3f}-{100 * high:.3f} %; "
+        f"{reasons or 'none'}); {time.perf_counter() - started:.0f} s; wrote {out}"
     )
 
 
@@ -127,7 +153,7 @@ def lda(
 def figures_command(
     out: Annotated[Path, typer.Option(help="Folder for the PNG figures.")],
 ) -> None:
-    """Every figure of SPEC section 9 the offline tools can draw, from fresh simulations (a few minutes)."""
+    """Every figure of docs/model.md §9 the offline tools can draw, from fresh simulations (a few minutes)."""
     from rich.console import Console
 
     from server.cli.figure_set import draw_all

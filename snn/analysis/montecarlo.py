@@ -178,6 +178,7 @@ def summarize(experiment: Experiment, out: Path) -> dict:
     reasons = samples["reason"].astype(str).value_counts()
     summary = {
         "variant": experiment.variant,
+        "varied": Variant(experiment.variant).varied,
         "samples": n,
         "failures": failures,
         "failure_rate": failures / n,

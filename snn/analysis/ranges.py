@@ -9,7 +9,9 @@ the bracket between the last viable and the first failing value, many
 points per batch-classifier call, until the bound is known to 3 significant
 digits. A bound is infinite where the module never fails within the search,
 or the edge of the parameter's domain (C, tau > 0; a, k, G >= 0; c < Vp)
-where it still works there.
+where it still works there. Each bound comes with its reason: the outcome
+of the classifier just past it (``snn.viability.OUTCOMES``), ``domain_edge``
+or ``not_reached``.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ import numpy as np
 
 from snn.cells import PARAM_NAMES, PARAM_UNITS, RS
 from snn.circuits import G_EXC, G_INH, G_RST
-from snn.viability import DT_MS, VIABLE, ModuleBatch, classify
+from snn.viability import DT_MS, OUTCOMES, VIABLE, ModuleBatch, classify
 
 PARAMETERS = (*PARAM_NAMES, "G_exc", "G_rst", "G_inh")
 UNITS = {**PARAM_UNITS, "G_exc": "nS", "G_rst": "nS", "G_inh": "nS"}
@@ -49,7 +51,11 @@ ZERO_SCALE = {"Vn": 10.0}
 SEARCH_FACTOR = 100.0
 VOLTAGE_SPAN_MV = 200.0
 VOLTAGES = ("c", "Vr", "Vt", "Vp", "Vn")
-POINTS_PER_ROUND = 16
+POINTS_PER_ROUND = 64
+#: A bound's reason when the module still works at the edge of the parameter's domain ...
+DOMAIN_EDGE = "domain_edge"
+#: ... and when it never fails within the search (the bound is infinite).
+NOT_REACHED = "not_reached"
 
 
 @dataclass(frozen=True)
@@ -59,7 +65,9 @@ class Range:
     nominal: float
     high: float
     unit: str
-    note: str = ""
+    #: What ends the range at each side: the failure just past the bound (an outcome), DOMAIN_EDGE or NOT_REACHED.
+    low_reason: str
+    high_reason: str
 
 
 def modules_with(parameter: str, values: np.ndarray) -> ModuleBatch:
@@ -72,9 +80,9 @@ def modules_with(parameter: str, values: np.ndarray) -> ModuleBatch:
     return batch
 
 
-def _viable(parameter: str, values: np.ndarray, dt_ms: float) -> np.ndarray:
+def _outcomes(parameter: str, values: np.ndarray, dt_ms: float) -> np.ndarray:
     outcomes, _ = classify(modules_with(parameter, values), dt_ms)
-    return outcomes == VIABLE
+    return outcomes
 
 
 def _edge(parameter: str, direction: int) -> tuple[float, bool]:
@@ -98,27 +106,37 @@ def _probes(parameter: str, direction: int) -> tuple[np.ndarray, bool]:
     return np.append(values[inside], last), True
 
 
-def search_bound(parameter: str, direction: int, dt_ms: float = DT_MS) -> tuple[float, str]:
-    """The last viable value of ``parameter`` going up (+1) or down (-1) from nominal, and a note."""
+@dataclass(frozen=True)
+class Bound:
+    """One side of a range: the last viable value, the first failing one next to it (nan: none) and why."""
+
+    last_viable: float
+    first_failing: float
+    reason: str
+
+
+def search_bound(parameter: str, direction: int, dt_ms: float = DT_MS) -> Bound:
+    """The bound of ``parameter`` going up (+1) or down (-1) from nominal."""
     probes, reaches_edge = _probes(parameter, direction)
-    viable = _viable(parameter, probes, dt_ms)
+    outcomes = _outcomes(parameter, probes, dt_ms)
+    viable = outcomes == VIABLE
     if viable.all():
         if reaches_edge:
-            return float(probes[-1]), "viable up to the edge of the parameter's domain"
-        reach = f"{VOLTAGE_SPAN_MV:g} mV" if parameter in VOLTAGES else f"{SEARCH_FACTOR:g}x the nominal value"
-        return direction * math.inf, f"never fails within {reach} of nominal"
+            return Bound(float(probes[-1]), math.nan, DOMAIN_EDGE)
+        return Bound(direction * math.inf, math.nan, NOT_REACHED)
     first_bad = int(np.argmin(viable))
     lo = NOMINAL[parameter] if first_bad == 0 else float(probes[first_bad - 1])
-    hi = float(probes[first_bad])
+    hi, past = float(probes[first_bad]), int(outcomes[first_bad])
     while abs(hi - lo) > 5e-4 * max(abs(lo), abs(hi), 1e-12):
         points = np.linspace(lo, hi, POINTS_PER_ROUND + 2)[1:-1]
-        ok = _viable(parameter, points, dt_ms)
+        outcomes = _outcomes(parameter, points, dt_ms)
+        ok = outcomes == VIABLE
         if ok.all():
             lo = float(points[-1])
         else:
             k = int(np.argmin(ok))
-            lo, hi = (lo if k == 0 else float(points[k - 1])), float(points[k])
-    return lo, ""
+            lo, hi, past = (lo if k == 0 else float(points[k - 1])), float(points[k]), int(outcomes[k])
+    return Bound(lo, hi, OUTCOMES[past])
 
 
 def significant(value: float, digits: int = 3) -> float:
@@ -133,10 +151,18 @@ def parameter_ranges(parameters=PARAMETERS, dt_ms: float = DT_MS, progress=None)
         raise RuntimeError("the nominal module is not viable: the classifier or the parameters are wrong")
     out = []
     for name in parameters:
-        low, low_note = search_bound(name, -1, dt_ms)
-        high, high_note = search_bound(name, +1, dt_ms)
-        notes = "; ".join(f"{side}: {note}" for side, note in (("min", low_note), ("max", high_note)) if note)
-        out.append(Range(name, significant(low), NOMINAL[name], significant(high), UNITS[name], notes))
+        low, high = search_bound(name, -1, dt_ms), search_bound(name, +1, dt_ms)
+        out.append(
+            Range(
+                name,
+                significant(low.last_viable),
+                NOMINAL[name],
+                significant(high.last_viable),
+                UNITS[name],
+                low.reason,
+                high.reason,
+            )
+        )
         if progress is not None:
             progress(name)
     return out

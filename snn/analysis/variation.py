@@ -22,6 +22,15 @@ class Variant(StrEnum):
     same = "same"
     independent = "independent"
 
+    @property
+    def varied(self) -> str:
+        """Which neurons the variant varies, in words (for summaries)."""
+        return {
+            Variant.one: "E1 only (always E1; E2, I and the synapses nominal)",
+            Variant.same: "E1 and E2 by the same variation (I and the synapses nominal)",
+            Variant.independent: "E1 and E2, each by its own variation (I and the synapses nominal)",
+        }[self]
+
 
 def unit_directions(rng: np.random.Generator, n: int) -> np.ndarray:
     """``n`` directions drawn uniformly on the unit sphere of parameter space, shape (n, N_PARAMS)."""

@@ -12,9 +12,17 @@ from snn.circuits import latch
 from snn.kernels import N_WORK, advance, prepare_work
 from snn.midpoint import spike_reset
 from snn.viability import (
+    CYCLING,
     E1,
+    E2,
+    G_RST_CAP_NS,
     INH,
     OUTCOMES,
+    QUIET_MS,
+    RAISE_FACTOR,
+    RAISING,
+    RESETTING,
+    STABLE_RETURNS,
     UNDECIDED,
     VIABLE,
     ModuleBatch,
@@ -34,24 +42,82 @@ def test_nominal_module_is_viable_with_the_reference_period():
     assert periods[0] == pytest.approx(period, abs=0.01) and 40 < period < 45
 
 
-@pytest.mark.parametrize(
-    ("change", "expected"),
-    [
-        ({"G_exc": 10.0}, "no_cycle"),  # too weak to re-excite: falls silent after the set spike
-        ({"G_rst": 12.0}, "self_reset"),  # I fires from the cycle's own drive
-        ({"G_inh": 2.0}, "not_resettable"),  # an I spike cannot break the cycle
-    ],
-)
-def test_each_failure_is_named_alike_by_both_classifiers(change, expected):
+def built(excitatory=None, inhibitory=None, **conductances) -> ModuleBatch:
+    """The nominal module with E1 and E2 (and I) parameters and conductances (nS) changed."""
     batch = ModuleBatch.nominal(1)
-    for name, value in change.items():
+    for name, value in (excitatory or {}).items():
+        batch.params[0, 0:2, Param.of(name)] = value
+    for name, value in (inhibitory or {}).items():
+        batch.params[0, 2, Param.of(name)] = value
+    for name, value in conductances.items():
         getattr(batch, name)[:] = value
-    outcomes, _ = classify(batch)
-    reference, _ = classify_reference(
-        batch.params[0], **{"G_exc": batch.G_exc[0], "G_inh": batch.G_inh[0], "G_rst": batch.G_rst[0]}
-    )
-    assert OUTCOMES[outcomes[0]] == expected
-    assert OUTCOMES[reference] == expected
+    return batch
+
+
+def both_classifiers(batch: ModuleBatch) -> tuple[str, str]:
+    reference, _ = classify_reference(batch.params[0], batch.G_exc[0], batch.G_inh[0], batch.G_rst[0])
+    return OUTCOMES[classify(batch)[0][0]], OUTCOMES[reference]
+
+
+@pytest.mark.parametrize(
+    ("batch", "expected"),
+    [
+        (built(G_exc=10.0), "no_cycle"),  # too weak to re-excite: falls silent after the set spike
+        (built({"C": 40.0, "tau": 0.5, "d": 20.0}, G_exc=160.0), "fast"),  # a converged cycle of 3.5 ms
+        (built(G_rst=12.0), "self_reset"),  # I fires from the cycle's own drive
+        (built({"C": 40.0, "d": 20.0}, G_exc=40.0), "chaotic"),  # overexcited: E1 and E2 stop alternating
+        (built(G_inh=2.0), "not_resettable"),  # I fires once G_rst is raised, but cannot break the cycle
+        (built({"a": 0.08}), "not_resettable"),  # ... even firing at every return
+        (built(inhibitory={"Vt": 30.0}), "not_resettable"),  # I cannot reach threshold: G_rst reaches its cap
+        (built(inhibitory={"Vt": 30.0}, G_rst=150.0), "not_resettable"),  # ... or starts above it
+    ],
+    ids=["no_cycle", "fast", "self_reset", "chaotic", "weak_G_inh", "fast_recovery", "I_never_fires", "above_cap"],
+)
+def test_each_failure_is_named_alike_by_both_classifiers(batch, expected):
+    assert both_classifiers(batch) == (expected, expected)
+
+
+@pytest.mark.parametrize(
+    "excitatory, conductances",
+    [({"a": 0.05}, {}), ({"tau": 6.6}, {}), ({"Vt": -45.0}, {}), ({"d": 50.0}, {}), ({}, {"G_exc": 24.0})],
+)
+def test_a_module_that_resets_itself_once_g_rst_is_raised_is_viable(excitatory, conductances):
+    # One I spike forced at an E1 return did not silence these; G_rst raised until I fires where the module's
+    # own activity drives it does. The old rule called them all not_resettable.
+    assert both_classifiers(built(excitatory, **conductances)) == ("viable", "viable")
+
+
+def test_the_reset_test_raises_g_rst_once_per_return_until_i_fires_then_waits_for_silence():
+    period = 40.0
+    tr = new_trackers(np.array([5.0]))
+    t = 0.0
+    for _ in range(STABLE_RETURNS + 1):  # a cycle that repeats exactly: the first return, then STABLE_RETURNS alike
+        assert tr[0]["phase"] == CYCLING and not tr[0]["g_changed"]
+        assert track_spike(tr, E2, t + 10.0) == UNDECIDED
+        t += period
+        assert track_spike(tr, E1, t) == UNDECIDED
+    assert tr[0]["phase"] == RAISING and tr[0]["g_changed"] and tr[0]["g_rst"] == pytest.approx(5.0 * RAISE_FACTOR)
+    for level in (2, 3):
+        tr[0]["g_changed"] = False
+        track_spike(tr, E2, t + 10.0)
+        t += period
+        assert track_spike(tr, E1, t) == UNDECIDED and tr[0]["g_changed"]
+        assert tr[0]["g_rst"] == pytest.approx(5.0 * RAISE_FACTOR**level)
+    assert track_spike(tr, INH, t + 12.0) == UNDECIDED and tr[0]["phase"] == RESETTING  # it reset itself
+    track_spike(tr, E2, t + 13.0)  # one last spike already on its way
+    assert track_time(tr, t + 13.0 + QUIET_MS - 0.1) == UNDECIDED
+    assert OUTCOMES[track_time(tr, t + 13.0 + QUIET_MS)] == "viable"
+
+
+def test_a_module_whose_i_never_fires_is_not_resettable_at_the_cap():
+    tr = new_trackers(np.array([G_RST_CAP_NS / RAISE_FACTOR**2]))
+    t, outcome = 0.0, UNDECIDED
+    while outcome == UNDECIDED:
+        t += 40.0
+        outcome = track_spike(tr, E2, t - 30.0)
+        outcome = outcome if outcome != UNDECIDED else track_spike(tr, E1, t)
+        assert t < 2000.0
+    assert OUTCOMES[outcome] == "not_resettable" and tr[0]["g_rst"] == G_RST_CAP_NS
 
 
 @pytest.mark.slow
@@ -100,8 +166,9 @@ def _spike(v, u, y, params, cell):
 
 
 @njit(cache=True)
-def classify_one(params, colptr, rows, gdata, dt, tr):
+def classify_one(params, colptr, rows, gdata, g_rst, dt, tr):
     """The classifier for one module, the plain way: ``kernels.advance`` step by step, every spike to the tracker."""
+    gdata = gdata.copy()
     n = params.shape[0]
     v = params[:, Param.VR].copy()
     u, x, y, i_ext, frac = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
@@ -109,7 +176,7 @@ def classify_one(params, colptr, rows, gdata, dt, tr):
     spiked = np.zeros(n, dtype=np.bool_)
     prepare_work(params, work)
     _spike(v, u, y, params, E1)
-    new_tracker(tr)
+    new_tracker(tr, g_rst)
     order = np.zeros(n, dtype=np.int64)
     step = 0
     while True:
@@ -129,9 +196,11 @@ def classify_one(params, colptr, rows, gdata, dt, tr):
             outcome = track_spike(tr, order[a], t0 + frac[order[a]] * dt)
             if outcome != UNDECIDED:
                 return outcome
-        if tr[0].reset_now:
-            tr[0].reset_now = False
-            _spike(v, u, y, params, INH)
+        if tr[0].g_changed:
+            tr[0].g_changed = False
+            for p in range(gdata.size):
+                if rows[p] == INH:  # the synapses onto I: G_rst
+                    gdata[p] = tr[0].g_rst
         outcome = track_time(tr, step * dt)
         if outcome != UNDECIDED:
             return outcome
@@ -144,8 +213,9 @@ def test_lockstep_classifier_equals_the_one_module_kernel_loop_and_single_precis
     colptr, rows, _ = latch().csc
     gdata = batch.gdata()
     for k in range(len(batch)):
-        tr = new_trackers(1)
-        assert classify_one(np.ascontiguousarray(batch.params[k]), colptr, rows, gdata[k], 0.02, tr) == outcomes[k]
+        tr = new_trackers(batch.G_rst[k : k + 1])
+        params = np.ascontiguousarray(batch.params[k])
+        assert classify_one(params, colptr, rows, gdata[k], batch.G_rst[k], 0.02, tr) == outcomes[k]
         assert tr[0]["period"] == periods[k]  # bit for bit
     assert len(set(outcomes)) >= 5
     single, single_periods = classify(batch)  # the default: float32 lanes
