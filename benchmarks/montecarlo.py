@@ -7,10 +7,15 @@ classifier with both cores (numba threads), compile excluded, best of 3;
 the projected time for one million. Brian2 2.9 (its own venv, runtime mode, cython
 target): the same modules as one network of 3 m cells, the same equations,
 step and method, set at t = 0, run for 500 ms at their own G_rst, then
-800 ms with G_rst raised by cpgbot's ladder at every E1 spike until I fires
-(the reset test, begun at 500 ms for all instead of at each module's
-convergence), best of 3; its spikes are classified with cpgbot's rules.
-Both rates count the simulation and the classification. Agreement: the batch classifier against
+800 ms with G_rst raised as cpgbot raises it, by 1.1 at every E1 spike
+until I fires, begun at 500 ms for all instead of at each module's
+convergence, best of 3 (about the simulated time cpgbot's test takes a
+module, about 1 s; the narrowing of the self-reset point, which needs a
+save and restore per module, is left out). Its spikes are classified by
+cpgbot's rules up to the raising and by the raising alone after it (the
+module silent at the end), so its agreement with cpgbot is a check of the
+equations, not of the whole rule. Both rates count the simulation and the
+classification. Agreement: the batch classifier against
 the adaptive reference solver on ``--agreement`` variations. Last line JSON.
 """
 

@@ -104,6 +104,37 @@ def set_reset_conductance(gdata, lane, g_rst):
     gdata[_I_Q * LANES + lane] = g_rst
 
 
+#: A lane's saved state: (v, u, x, y) of E1, E2 and I.
+SAVED_SIZE = 4 * N_CELLS
+
+
+@njit(cache=True)
+def save_lane(block, lane, saved):
+    """Copy the state of one lane's three cells into ``saved`` (SAVED_SIZE values, the block's dtype)."""
+    cur = _current(block)
+    for cell in range(N_CELLS):
+        v, u, x, y = load_state(block, U(cell) * GROUP + cur, lane)
+        saved[4 * cell], saved[4 * cell + 1], saved[4 * cell + 2], saved[4 * cell + 3] = v, u, x, y
+
+
+@njit(cache=True)
+def save_cell_before_step(block, lane, cell, saved):
+    """Copy into ``saved`` one cell's state from before the last step (for a cell that spiked in that step after
+    the moment being saved: its spike has not happened yet there)."""
+    before = SET1 if _current(block) == SET0 else SET0
+    v, u, x, y = load_state(block, U(cell) * GROUP + before, lane)
+    saved[4 * cell], saved[4 * cell + 1], saved[4 * cell + 2], saved[4 * cell + 3] = v, u, x, y
+
+
+@njit(cache=True)
+def restore_lane(block, lane, saved):
+    """Put one lane's three cells back into the state ``save_lane`` copied."""
+    cur = _current(block)
+    for cell in range(N_CELLS):
+        k = 4 * cell
+        store_state(block, U(cell) * GROUP + cur, lane, (saved[k], saved[k + 1], saved[k + 2], saved[k + 3]))
+
+
 @njit(cache=True)
 def spike_lane(block, cell, lane):
     """The spike rule (``snn.midpoint.spike_reset``) applied now to one cell of one lane (a forced spike)."""

@@ -12,21 +12,31 @@ spiking limit cycle. The module is then viable when
 3. it does not reset itself: I never fires while it cycles (``SELF_RESET``),
 4. E1 and E2 stay synchronized, one E2 spike per E1 spike, and the returns
    converge (otherwise ``CHAOTIC``: a desynchronized or chaotic attractor),
-5. it is resettable by its own interneuron (otherwise ``NOT_RESETTABLE``):
-   left on its limit cycle, G_rst (both E -> I synapses) is raised by
+5. it is resettable by its own interneuron (otherwise ``NOT_RESETTABLE``).
+   Left on its limit cycle, G_rst (both E -> I synapses) is raised by
    ``RAISE_FACTOR`` at every E1 return, from the module's own value up to
-   ``G_RST_CAP_NS``, until I fires: the module has reset itself. From then
-   on G_rst stays there, and I fires wherever and as often as the module's
-   own activity drives it; the reset has broken the cycle when E1 and E2
-   then fall silent for ``QUIET_MS`` within ``RESET_LIMIT_MS`` of it. A
-   module whose I never fires up to the cap is not resettable either.
+   ``G_RST_CAP_NS``, until I fires within a return. The module's
+   self-reset point G* (the least G_rst at which I fires within one return
+   from that return's start) is then narrowed by ``BISECTIONS`` trials,
+   each one return from the same saved state. From that state, with G_rst
+   at ``RESET_MARGIN`` times the upper end of G*'s bracket and kept there,
+   I fires where the module's own activity drives it: that is the
+   module's reset. It has broken the cycle when E1 and E2 then fall silent
+   for ``QUIET_MS``; a spike of theirs within one period of the reset is
+   the rest of the return already under way, one later means the cycle
+   went on. A module whose I never fires up to the cap is not resettable
+   either.
 
 Until I fires, G_rst cannot change E1 and E2 (I is their only input from
-it), so the raising leaves the limit cycle as it was.
+it), so raising it leaves the limit cycle as it was. The margin is there
+because just above G* the I spike grazes threshold: its time, and with it
+whether the reset breaks the cycle, would depend on how close to G* the
+search happened to land.
 
 The rules live in one small state machine (``track_spike``/``track_time``)
 that both classifiers feed with spike times and ask, after each spike,
-whether G_rst must change (``g_changed``, the new value in ``g_rst``): the
+whether to save the module's state (``save_now``), go back to the saved
+state (``restore_now``) or change G_rst (``g_changed``, to ``g_rst``): the
 batch classifier on the fixed-step kernel (``latch_lanes``, spike times
 refined within the step; each module stops as soon as its fate is clear)
 and the single-module one on the adaptive reference solver. A tracker's
@@ -45,10 +55,14 @@ from snn.cells import LTS, N_PARAMS, RS, CellType, ModelError, Param
 from snn.circuits import G_EXC, G_INH, G_RST, latch
 from snn.latch_lanes import (
     LANES,
+    SAVED_SIZE,
     advance_latch_lanes,
     frac_at,
     load_lane,
     new_block,
+    restore_lane,
+    save_cell_before_step,
+    save_lane,
     set_reset_conductance,
     spike_lane,
 )
@@ -58,8 +72,9 @@ OUTCOMES = ("viable", "no_cycle", "fast", "self_reset", "chaotic", "not_resettab
 VIABLE, NO_CYCLE, FAST, SELF_RESET, CHAOTIC, NOT_RESETTABLE = range(6)
 UNDECIDED = -1
 E1, E2, INH = 0, 1, 2
-#: The phases of a classification: converging on the limit cycle, raising G_rst, waiting for the reset's effect.
-CYCLING, RAISING, RESETTING = 0, 1, 2
+#: The phases of a classification: converging on the limit cycle, raising G_rst, narrowing the self-reset
+#: point, the reset test itself (G_rst set, I has yet to fire), and waiting for the reset's effect.
+CYCLING, RAISING, BISECTING, RESET_TEST, RESETTING = 0, 1, 2, 3, 4
 
 #: Successive returns agreeing to this (ms) count as converged ...
 TOL_MS = 0.02
@@ -70,16 +85,19 @@ MAX_RETURNS = 150
 MAX_MS = 4000.0
 #: No E1 spike for this long (ms) while cycling: the module fell silent.
 SILENCE_MS = 300.0
-#: After the module's own reset (its first I spike): silent this long (ms) means the cycle is broken ...
+#: After the module's own reset (its first I spike): silent this long (ms) means the cycle is broken (E1 or
+#: E2 firing later than one period after the reset means it is not).
 QUIET_MS = 100.0
-#: ... and E1 or E2 still firing this long (ms) after it means it is not.
-RESET_LIMIT_MS = 400.0
 #: While it is raised, G_rst is multiplied by this at each E1 return (one return per value) ...
 RAISE_FACTOR = 1.1
 #: ... starting from the module's own G_rst (or this, nS, when that is smaller) ...
 RAISE_FROM_NS = 1.0
 #: ... up to this (nS); a module whose I has not fired in one return there is not resettable.
 G_RST_CAP_NS = 100.0
+#: Trials narrowing the self-reset point within one step of the raising (to RAISE_FACTOR ** (1 / 2 ** n)) ...
+BISECTIONS = 4
+#: ... and the reset test's G_rst, this times the narrowed point's upper end.
+RESET_MARGIN = 1.05
 MIN_PERIOD_MS = 5.0
 #: The batch classifier's step (ms).
 DT_MS = 0.02
@@ -87,9 +105,15 @@ DT_MS = 0.02
 #: The state of one module's classification (a record per module; numba reads and writes the fields in place).
 TRACKER = np.dtype(
     [
-        ("phase", np.int64),  # CYCLING, RAISING or RESETTING
+        ("phase", np.int64),  # CYCLING, RAISING, BISECTING, RESET_TEST or RESETTING
         ("g_rst", np.float64),  # the module's G_rst now (nS): its own, then raised
         ("g_changed", np.bool_),  # set by track_spike: the caller sets both E -> I conductances to g_rst now
+        ("save_now", np.bool_),  # ... the caller saves the module's state now (at this E1 spike)
+        ("restore_now", np.bool_),  # ... the caller puts the module back into the saved state, time included
+        ("t_saved", np.float64),  # the time of the saved state (ms)
+        ("g_below", np.float64),  # the greatest G_rst (nS) seen not to fire I within a return ...
+        ("g_above", np.float64),  # ... and the least seen to fire it
+        ("trials", np.int64),  # bisection trials so far
         ("t_e1", np.float64),  # the last E1 spike (ms)
         ("period", np.float64),  # the last E1-to-E1 interval (ms; -1 before the second E1 spike)
         ("lag", np.float64),  # the E1-to-E2 lag of the previous return (ms; -1 none)
@@ -118,6 +142,12 @@ def new_tracker(trackers, g_rst):
     tr.phase = CYCLING
     tr.g_rst = g_rst
     tr.g_changed = False
+    tr.save_now = False
+    tr.restore_now = False
+    tr.t_saved = 0.0
+    tr.g_below = g_rst
+    tr.g_above = -1.0
+    tr.trials = 0
     tr.t_e1 = 0.0
     tr.period = -1.0
     tr.lag = -1.0
@@ -131,33 +161,77 @@ def new_tracker(trackers, g_rst):
 
 @njit(cache=True)
 def _raise(tr):
-    # The next value of G_rst while it is raised; False when it is already at the cap.
+    # The next value of G_rst while it is raised, from the state saved now; False when it is already at the cap.
     if tr.g_rst >= G_RST_CAP_NS:
         return False
+    tr.g_below = tr.g_rst
     tr.g_rst = min(max(tr.g_rst * RAISE_FACTOR, RAISE_FROM_NS), G_RST_CAP_NS)
     tr.g_changed = True
+    tr.save_now = True
     return True
+
+
+@njit(cache=True)
+def _next_trial(tr, t):
+    # Back to the saved return, with the bracket's geometric middle, or, after the last trial, the reset test.
+    if tr.trials < BISECTIONS:
+        tr.g_rst = np.sqrt(max(tr.g_below, RAISE_FROM_NS / RAISE_FACTOR) * tr.g_above)
+    else:
+        tr.phase = RESET_TEST
+        tr.g_rst = tr.g_above * RESET_MARGIN
+    tr.g_changed = True
+    tr.restore_now = True
+    tr.t_e = tr.t_saved
+    tr.t_e1 = tr.t_saved
 
 
 @njit(cache=True)
 def track_spike(trackers, cell, t):
     """Feed one spike (cell 0 E1, 1 E2, 2 I at t ms, in time order) to ``trackers[0]``; an outcome or UNDECIDED.
 
-    Sets ``g_changed`` when G_rst must change: the caller then sets both E -> I conductances to ``g_rst``.
+    May set ``save_now``, ``restore_now`` and ``g_changed``: the caller then saves the module's state, or puts
+    it back into the saved one (time included; the rest of this step's spikes are dropped), and sets both
+    E -> I conductances to ``g_rst``, in that order.
     """
     tr = trackers[0]
     if tr.phase == RESETTING:
         if cell != INH:
+            if t - tr.t_reset > tr.period:
+                return NOT_RESETTABLE  # the cycle went on: E fired after the rest of the return under way
             tr.t_e = t
         return UNDECIDED
-    if tr.phase == RAISING:
+    if tr.phase == RESET_TEST:
         if cell == INH:
             tr.phase = RESETTING  # the module has reset itself
             tr.t_reset = t
             return UNDECIDED
         tr.t_e = t
-        if cell == E1 and not _raise(tr):
-            return NOT_RESETTABLE  # a whole return at the cap and I never fired
+        if cell == E1:
+            return NOT_RESETTABLE  # a whole return above the self-reset point and I did not fire (I's own drift)
+        return UNDECIDED
+    if tr.phase == BISECTING:
+        if cell == E2:
+            tr.t_e = t
+            return UNDECIDED
+        if cell == INH:
+            tr.g_above = tr.g_rst
+        else:
+            tr.g_below = tr.g_rst  # a whole return and I did not fire
+        tr.trials += 1
+        _next_trial(tr, t)
+        return UNDECIDED
+    if tr.phase == RAISING:
+        if cell == INH:
+            # I fired within this return: the self-reset point is between the last two values.
+            tr.g_above = tr.g_rst
+            tr.phase = BISECTING
+            _next_trial(tr, t)
+            return UNDECIDED
+        tr.t_e = t
+        if cell == E1:
+            tr.t_saved = t
+            if not _raise(tr):
+                return NOT_RESETTABLE  # a whole return at the cap and I never fired
         return UNDECIDED
     if cell == INH:
         return SELF_RESET
@@ -184,6 +258,7 @@ def track_spike(trackers, cell, t):
         if period <= MIN_PERIOD_MS:
             return FAST
         tr.phase = RAISING
+        tr.t_saved = t
         if not _raise(tr):
             return NOT_RESETTABLE  # its own G_rst is at the cap already, and I has not fired
         return UNDECIDED
@@ -205,8 +280,6 @@ def track_time(trackers, t):
         return UNDECIDED
     if t - max(tr.t_e, tr.t_reset) >= QUIET_MS:
         return VIABLE
-    if t - tr.t_reset > RESET_LIMIT_MS:
-        return NOT_RESETTABLE
     return UNDECIDED
 
 
@@ -216,9 +289,9 @@ def time_decision_after(trackers):
     tr = trackers[0]
     if tr.phase == CYCLING:
         return min(tr.t_e + SILENCE_MS, MAX_MS)
-    if tr.phase == RAISING:
+    if tr.phase != RESETTING:
         return tr.t_e + SILENCE_MS
-    return min(max(tr.t_e, tr.t_reset) + QUIET_MS, tr.t_reset + RESET_LIMIT_MS)
+    return max(tr.t_e, tr.t_reset) + QUIET_MS
 
 
 @njit(cache=True)
@@ -258,6 +331,8 @@ def _classify_range(params_all, gdata_all, g_rst_all, dt, dtype, outcomes, perio
     module = np.full(LANES, -1, dtype=np.int64)
     start = np.zeros(LANES, dtype=np.int64)  # the step at which the lane's module began
     due = np.zeros(LANES, dtype=np.int64)  # from this step on, the lane's time decision is checked every step
+    saved = np.zeros((LANES, SAVED_SIZE), dtype=dtype)  # per lane, the state saved at an E1 return ...
+    saved_at = np.zeros(LANES, dtype=np.int64)  # ... and its step, counted from the module's start
     spiking = np.zeros((LANES, n), dtype=np.int64)  # per lane, the cells that spiked in this step ...
     n_spiking = np.zeros(LANES, dtype=np.int64)  # ... and how many
     following = lo
@@ -305,10 +380,23 @@ def _classify_range(params_all, gdata_all, g_rst_all, dt, dtype, outcomes, perio
                 outcome = track_spike(tr, cell, t0 + block[frac_at(cell) + lane] * dt)
                 if outcome != UNDECIDED:
                     break
-            if outcome == UNDECIDED:
+                restored = tr[0].restore_now
+                if tr[0].save_now:
+                    tr[0].save_now = False
+                    save_lane(block, lane, saved[lane])
+                    for later in range(a + 1, count):  # cells that spiked later in this step: not yet, then
+                        save_cell_before_step(block, lane, order[later], saved[lane])
+                    saved_at[lane] = step - start[lane]
+                if restored:
+                    tr[0].restore_now = False
+                    restore_lane(block, lane, saved[lane])
+                    start[lane] = step - saved_at[lane]
                 if tr[0].g_changed:
                     tr[0].g_changed = False
                     set_reset_conductance(gdata, lane, tr[0].g_rst)
+                if restored:
+                    break  # the rest of this step's spikes belong to the future just undone
+            if outcome == UNDECIDED:
                 outcome = track_time(tr, (step - start[lane]) * dt)
             if outcome != UNDECIDED:
                 outcomes[c] = outcome
@@ -431,24 +519,33 @@ def classify_reference(
     state[:, E1] = _spike(state[:, E1], p[E1])  # the set spike at t = 0
     tr = new_trackers(np.array([G_rst]))
     t = 0.0
+    saved_state, saved_t = state, t
     while True:
         result = reference_simulate(network, segment_ms, state=state, rtol=rtol, atol=atol)
-        change_at = None
+        act_at = None
         for ts, cell in zip(result.spike_t_ms, result.spike_cell, strict=True):
             outcome = track_time(tr, t + ts)
             if outcome == UNDECIDED:
                 outcome = track_spike(tr, int(cell), t + ts)
             if outcome != UNDECIDED:
                 return int(outcome), float(tr[0]["period"])
-            if tr[0]["g_changed"]:
-                change_at = ts
+            if tr[0]["save_now"] or tr[0]["restore_now"] or tr[0]["g_changed"]:
+                act_at = ts
                 break
-        if change_at is not None:
-            # Back to the spike, exactly, and change G_rst there.
-            tr[0]["g_changed"] = False
-            state = reference_simulate(network, change_at + 1e-9, state=state, rtol=rtol, atol=atol).state.copy()
-            network = with_reset_conductance(float(tr[0]["g_rst"]))
-            t += change_at + 1e-9
+        if act_at is not None:
+            if tr[0]["restore_now"]:
+                tr[0]["restore_now"] = tr[0]["save_now"] = False
+                state, t = saved_state.copy(), saved_t
+            else:
+                # Up to the spike, exactly: the state is saved and G_rst changed there.
+                state = reference_simulate(network, act_at + 1e-9, state=state, rtol=rtol, atol=atol).state.copy()
+                t += act_at + 1e-9
+                if tr[0]["save_now"]:
+                    tr[0]["save_now"] = False
+                    saved_state, saved_t = state.copy(), t
+            if tr[0]["g_changed"]:
+                tr[0]["g_changed"] = False
+                network = with_reset_conductance(float(tr[0]["g_rst"]))
             continue
         state = result.state
         t += segment_ms

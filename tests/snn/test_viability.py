@@ -12,6 +12,8 @@ from snn.circuits import latch
 from snn.kernels import N_WORK, advance, prepare_work
 from snn.midpoint import spike_reset
 from snn.viability import (
+    BISECTING,
+    BISECTIONS,
     CYCLING,
     E1,
     E2,
@@ -21,6 +23,8 @@ from snn.viability import (
     QUIET_MS,
     RAISE_FACTOR,
     RAISING,
+    RESET_MARGIN,
+    RESET_TEST,
     RESETTING,
     STABLE_RETURNS,
     UNDECIDED,
@@ -87,26 +91,55 @@ def test_a_module_that_resets_itself_once_g_rst_is_raised_is_viable(excitatory, 
     assert both_classifiers(built(excitatory, **conductances)) == ("viable", "viable")
 
 
-def test_the_reset_test_raises_g_rst_once_per_return_until_i_fires_then_waits_for_silence():
-    period = 40.0
-    tr = new_trackers(np.array([5.0]))
+def _converged_then_raised(levels, period=40.0, g_rst=5.0):
+    # A tracker fed a cycle that repeats exactly (it converges), then ``levels`` returns with G_rst raised.
+    tr = new_trackers(np.array([g_rst]))
     t = 0.0
-    for _ in range(STABLE_RETURNS + 1):  # a cycle that repeats exactly: the first return, then STABLE_RETURNS alike
+    for _ in range(STABLE_RETURNS + 1):  # the first return, then STABLE_RETURNS alike
         assert tr[0]["phase"] == CYCLING and not tr[0]["g_changed"]
         assert track_spike(tr, E2, t + 10.0) == UNDECIDED
         t += period
         assert track_spike(tr, E1, t) == UNDECIDED
-    assert tr[0]["phase"] == RAISING and tr[0]["g_changed"] and tr[0]["g_rst"] == pytest.approx(5.0 * RAISE_FACTOR)
-    for level in (2, 3):
-        tr[0]["g_changed"] = False
-        track_spike(tr, E2, t + 10.0)
-        t += period
-        assert track_spike(tr, E1, t) == UNDECIDED and tr[0]["g_changed"]
-        assert tr[0]["g_rst"] == pytest.approx(5.0 * RAISE_FACTOR**level)
-    assert track_spike(tr, INH, t + 12.0) == UNDECIDED and tr[0]["phase"] == RESETTING  # it reset itself
-    track_spike(tr, E2, t + 13.0)  # one last spike already on its way
-    assert track_time(tr, t + 13.0 + QUIET_MS - 0.1) == UNDECIDED
-    assert OUTCOMES[track_time(tr, t + 13.0 + QUIET_MS)] == "viable"
+    for level in range(1, levels + 1):
+        assert tr[0]["phase"] == RAISING and tr[0]["g_changed"] and tr[0]["save_now"]  # saved at each return
+        assert tr[0]["g_rst"] == pytest.approx(g_rst * RAISE_FACTOR**level) and tr[0]["t_saved"] == t
+        tr[0]["g_changed"] = tr[0]["save_now"] = False
+        if level < levels:
+            track_spike(tr, E2, t + 10.0)
+            t += period
+            assert track_spike(tr, E1, t) == UNDECIDED
+    return tr, t
+
+
+@pytest.mark.parametrize("late_ms", [None, 45.0])
+def test_the_reset_test_raises_g_rst_narrows_the_self_reset_point_and_asks_for_silence(late_ms):
+    period = 40.0
+    tr, saved = _converged_then_raised(3, period)
+    below, above = 5.0 * RAISE_FACTOR**2, 5.0 * RAISE_FACTOR**3
+    assert track_spike(tr, INH, saved + 30.0) == UNDECIDED  # I fires within the third raised return
+    for trial in range(BISECTIONS):
+        assert tr[0]["phase"] == BISECTING and tr[0]["restore_now"] and tr[0]["g_changed"]
+        middle = np.sqrt(below * above)
+        assert tr[0]["g_rst"] == pytest.approx(middle)  # a trial from the saved return, at the bracket's middle
+        tr[0]["restore_now"] = tr[0]["g_changed"] = False
+        track_spike(tr, E2, saved + 10.0)
+        if trial % 2 == 0:
+            assert track_spike(tr, INH, saved + 35.0) == UNDECIDED
+            above = middle
+        else:
+            assert track_spike(tr, E1, saved + period) == UNDECIDED  # a whole return, and I did not fire
+            below = middle
+    assert tr[0]["phase"] == RESET_TEST and tr[0]["restore_now"]
+    assert tr[0]["g_rst"] == pytest.approx(above * RESET_MARGIN)
+    assert above / below == pytest.approx(RAISE_FACTOR ** (1 / 2**BISECTIONS))
+    track_spike(tr, E2, saved + 10.0)
+    assert track_spike(tr, INH, saved + 25.0) == UNDECIDED and tr[0]["phase"] == RESETTING  # it reset itself
+    assert track_spike(tr, E1, saved + period) == UNDECIDED  # the rest of the return already under way
+    if late_ms is None:
+        assert track_time(tr, saved + period + QUIET_MS - 0.1) == UNDECIDED
+        assert OUTCOMES[track_time(tr, saved + period + QUIET_MS)] == "viable"
+    else:  # E fires again later than one period after the reset: the cycle went on
+        assert OUTCOMES[track_spike(tr, E2, saved + 25.0 + late_ms)] == "not_resettable"
 
 
 def test_a_module_whose_i_never_fires_is_not_resettable_at_the_cap():
@@ -179,8 +212,10 @@ def classify_one(params, colptr, rows, gdata, g_rst, dt, tr):
     new_tracker(tr, g_rst)
     order = np.zeros(n, dtype=np.int64)
     step = 0
+    saved = (v.copy(), u.copy(), x.copy(), y.copy(), step)
     while True:
         t0 = step * dt
+        before = (v.copy(), u.copy(), x.copy(), y.copy())
         advance(v, u, x, y, params, colptr, rows, gdata, i_ext, dt, work, spiked, frac)
         step += 1
         count = 0  # the spikes of this step, in time order (rarely more than one)
@@ -196,11 +231,29 @@ def classify_one(params, colptr, rows, gdata, g_rst, dt, tr):
             outcome = track_spike(tr, order[a], t0 + frac[order[a]] * dt)
             if outcome != UNDECIDED:
                 return outcome
-        if tr[0].g_changed:
-            tr[0].g_changed = False
-            for p in range(gdata.size):
-                if rows[p] == INH:  # the synapses onto I: G_rst
-                    gdata[p] = tr[0].g_rst
+            restored = tr[0].restore_now
+            if tr[0].save_now:
+                tr[0].save_now = False
+                saved = (v.copy(), u.copy(), x.copy(), y.copy(), step)
+                for later in range(a + 1, count):  # a cell that spiked later in this step: saved as before it
+                    c = order[later]
+                    saved[0][c], saved[1][c], saved[2][c], saved[3][c] = (
+                        before[0][c],
+                        before[1][c],
+                        before[2][c],
+                        before[3][c],
+                    )
+            if restored:
+                tr[0].restore_now = False
+                v[:], u[:], x[:], y[:] = saved[0], saved[1], saved[2], saved[3]
+                step = saved[4]
+            if tr[0].g_changed:
+                tr[0].g_changed = False
+                for p in range(gdata.size):
+                    if rows[p] == INH:  # the synapses onto I: G_rst
+                        gdata[p] = tr[0].g_rst
+            if restored:
+                break
         outcome = track_time(tr, step * dt)
         if outcome != UNDECIDED:
             return outcome
