@@ -35,8 +35,13 @@ def scale_cm_per_px(tracks_px: np.ndarray, neutral_cm: np.ndarray) -> float | No
     return float(np.median(d_cm / d_px)) if d_px.size else None
 
 
-def centroid_track(tracks: np.ndarray) -> np.ndarray:
-    """Body centroid per frame (n_frames, 2); frames missing some markers use their typical offsets."""
+def centroid_track(tracks: np.ndarray, rear: int = 2) -> np.ndarray:
+    """Body centroid per frame (n_frames, 2); frames missing some markers use their typical offsets.
+
+    A front marker seen without the other is left out while the rear one is seen: the bend moves the two
+    front markers along the body in opposite directions, so one alone would carry the gait's cycle into the
+    centroid (a lag of a few mm as a front marker leaves the view); the pair's middle and the rear do not.
+    """
     complete = np.all(np.isfinite(tracks[:, :, 0]), axis=1)
     centroid = np.full((len(tracks), 2), np.nan)
     if not complete.any():
@@ -44,8 +49,11 @@ def centroid_track(tracks: np.ndarray) -> np.ndarray:
     centroid[complete] = tracks[complete].mean(axis=1)
     offsets = np.median(tracks[complete] - centroid[complete][:, None, :], axis=0)
     partial = ~complete & np.any(np.isfinite(tracks[:, :, 0]), axis=1)
+    fronts = [m for m in range(tracks.shape[1]) if m != rear]
     for f in np.flatnonzero(partial):
         seen = np.isfinite(tracks[f, :, 0])
+        if seen[rear] and not seen[fronts].all():
+            seen[fronts] = False
         centroid[f] = (tracks[f, seen] - offsets[seen]).mean(axis=0)
     return centroid
 

@@ -3,10 +3,11 @@
 import numpy as np
 import pytest
 
-from mocap.analysis import fit_speed
+from mocap.analysis import centroid_track, fit_speed
 from mocap.config import MocapConfig, MocapError
 from mocap.pipeline import analyze_video
 from tests.conftest import REAL_VIDEO
+from tests.gait import scripted_gait
 
 #: Half of 720p, for the tests of robustness (dropouts, occlusion, reversal): they do not need 720p's detail,
 #: which the accuracy tests on "plain" keep, and they run in a third of the time.
@@ -145,3 +146,17 @@ def test_config_rejects_unknown_keys_and_bad_values(tmp_path):
         MocapConfig.load(path)
     path.write_text("[color]\nhue_min = 165\nhue_max = 8\n")
     assert MocapConfig.load(path).color.hue_ranges == [(165, 179), (0, 8)]
+
+
+@pytest.mark.parametrize("leaving", [0, 1])
+def test_a_front_marker_that_leaves_the_view_does_not_drag_the_centroid(leaving):
+    # The bend moves the two front markers along the body in opposite directions: a centroid made from one of
+    # them and the rear carried half its stroke of the gait's cycle (the phone clip's speed came out 3 % low).
+    t_s = np.arange(0.0, 48.0, 1 / 30)
+    tracks = scripted_gait(t_s)
+    truth = tracks.mean(axis=1)
+    seen = tracks.copy()
+    seen[t_s > 20.0, leaving] = np.nan  # it walked out of the picture
+    seen[t_s > 30.0, 1 - leaving] = np.nan  # and the other one after it
+    error = np.abs(centroid_track(seen) - truth)[:, 0]
+    assert error.max() < 0.01  # cm: the rear marker with its offset, not the gait
