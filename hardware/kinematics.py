@@ -17,10 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
-#: Marker positions on top of the robot in its neutral pose (cm), robot
-#: frame (x forward from the rear node, y to the left): front-left,
-#: front-right, rear. Motion capture's default marker layout (mocap/default.toml) is the same.
-NEUTRAL_MARKERS_CM = np.array([[9.0, 3.0], [9.0, -3.0], [0.0, 0.0]])
+from hardware.geometry import NEUTRAL_MARKERS_CM
+
 #: How far a front foot moves along x per unit of bend (cm).
 FOOT_SWING_CM = 0.27
 #: Lift (z1 - z3) beyond which one front foot is fully off the ground.

@@ -2,7 +2,8 @@
 
 Marker trajectories (cm, world frame, x to the right of the image, y up)
 become an overhead view: a textured floor under a lighting gradient and a
-white-balance cast, the robot's body as ten voxels in two layers, three
+white-balance cast, the robot's body of ``hardware.geometry`` (ten voxels in
+two layers, seen from above as the top layer's five), three
 markers (magenta, or any colour) drawn with sub-pixel anti-aliasing,
 distractors (a pink strip, a magenta sheet, pink specks, a red lid), sensor
 noise and blur. Options drop frames (written black, as a camera dropout),
@@ -20,6 +21,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from hardware.geometry import LAYER_XY_CM, MARKER_VOXELS, NEUTRAL_MARKERS_CM, VOXEL_CM
 from mocap.atomic import atomic_path
 from mocap.config import MocapError
 
@@ -130,6 +132,8 @@ def _strings(image: np.ndarray, around_px: np.ndarray, settings: RenderSettings)
 
 
 def _robot(image: np.ndarray, markers_px: np.ndarray, settings: RenderSettings) -> None:
+    # The body of hardware.geometry seen from above: the top layer's five voxels (the bottom layer lies under
+    # them). The spine rides on the rear marker, each front voxel on its front marker.
     s = settings.px_per_cm
     front = 0.5 * (markers_px[0] + markers_px[1])
     rear = markers_px[2]
@@ -137,22 +141,21 @@ def _robot(image: np.ndarray, markers_px: np.ndarray, settings: RenderSettings) 
     axis /= np.linalg.norm(axis)
     side = np.array([axis[1], -axis[0]])
     if np.dot(side, markers_px[0] - front) < 0:
-        side = -side
-    # Ten voxels: five along the body, two layers seen as two rows.
-    for row in (-1, 1):
-        for k in range(5):
-            centre = rear + axis * (k * 2.3 - 0.8) * s + side * row * 1.6 * s
-            if k == 4:
-                centre = markers_px[0 if row == 1 else 1] + axis * 0.3 * s  # front voxels follow the front nodes
-            half = 1.1 * s
-            corners = np.array([centre + (axis * a + side * b) * half for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
-            shade = 95 + 12 * k
-            cv2.fillConvexPoly(
-                image, np.round(corners * (1 << SHIFT)).astype(np.int32), (shade, shade, shade + 5), cv2.LINE_AA, SHIFT
-            )
-            cv2.polylines(
-                image, [np.round(corners * (1 << SHIFT)).astype(np.int32)], True, (60, 60, 60), 1, cv2.LINE_AA, SHIFT
-            )
+        side = -side  # +y of the robot, towards the front-left marker, whichever way the image is flipped
+    rides_on = {voxel: k for k, voxel in enumerate(MARKER_VOXELS)}
+    for voxel, (x, y) in enumerate(LAYER_XY_CM):
+        marker = rides_on.get(voxel, MARKER_VOXELS.index(0))
+        dx, dy = np.array([x, y]) - NEUTRAL_MARKERS_CM[marker]
+        centre = markers_px[marker] + (axis * dx + side * dy) * s
+        half = 0.5 * VOXEL_CM * 0.94 * s
+        corners = np.array([centre + (axis * a + side * b) * half for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
+        shade = 95 + int(4 * x)
+        cv2.fillConvexPoly(
+            image, np.round(corners * (1 << SHIFT)).astype(np.int32), (shade, shade, shade + 5), cv2.LINE_AA, SHIFT
+        )
+        cv2.polylines(
+            image, [np.round(corners * (1 << SHIFT)).astype(np.int32)], True, (60, 60, 60), 1, cv2.LINE_AA, SHIFT
+        )
     radius = 0.5 * settings.marker_diameter_cm * s
     for x, y in markers_px:
         centre = (int(round(x * (1 << SHIFT))), int(round(y * (1 << SHIFT))))

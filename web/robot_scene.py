@@ -1,5 +1,6 @@
 """The robot in the dashboard's 3D scene: ten voxels in two layers, four feet, four actuators.
 
+The body is ``hardware.geometry``'s (the video renderer draws the same).
 Units are centimetres, x forward, y left, z up, the rear node at the body's
 origin (as the markers of docs/model.md §7). The front-left and front-right
 voxel columns move as the actuators report: actuators 2 and 4 bend the body
@@ -17,11 +18,18 @@ import contextlib
 import numpy as np
 import viser
 
-VOXEL_CM = 3.0
-FOOT_CM = 0.6
-#: Voxel centres of one layer (robot frame, cm): a spine of three and the two front voxels.
-LAYER_XY_CM = np.array([[0.0, 0.0], [3.0, 0.0], [6.0, 0.0], [9.0, 1.5], [9.0, -1.5]])
-FRONT_LEFT, FRONT_RIGHT = 3, 4
+from hardware.geometry import (
+    FOOT_CM,
+    FOOT_VOXELS,
+    FRONT_LEFT,
+    FRONT_RIGHT,
+    LAYER_XY_CM,
+    TOP_CM,
+    VOXEL_CM,
+    feet_xy_cm,
+    voxel_centres_cm,
+)
+
 #: Bend's travel of a front column per unit of (z2 - z4), and a foot's lift at full contact (cm).
 SWING_CM = 0.27
 LIFT_CM = 0.8
@@ -70,7 +78,7 @@ def front_offsets_cm(z) -> tuple[np.ndarray, np.ndarray]:
 def actuator_segments(z) -> np.ndarray:
     """End points (4, 2, 3) of the actuator bars in the robot frame (cm)."""
     (ldx, ldz), (rdx, rdz) = front_offsets_cm(z)
-    top = FOOT_CM + 2 * VOXEL_CM
+    top = TOP_CM
     mid = FOOT_CM + VOXEL_CM
     return np.array(
         [
@@ -104,24 +112,22 @@ class RobotScene:
         )
         self.body = scene.add_frame("/robot", show_axes=False)
         self.voxels = []
-        for layer in range(2):
-            for i, (x, y) in enumerate(LAYER_XY_CM):
-                z = FOOT_CM + (layer + 0.5) * VOXEL_CM
-                handle = scene.add_box(
-                    f"/robot/voxel{layer}{i}",
-                    dimensions=(0.94 * VOXEL_CM,) * 3,
-                    color=VOXEL_COLOR,
-                    opacity=0.55,
-                    position=(x, y, z),
-                )
-                self.voxels.append((i, handle, np.array([x, y, z])))
-        feet_xy = [(9.0, 1.5), (9.0, -1.5), (0.0, 1.0), (0.0, -1.0)]
+        for n, centre in enumerate(voxel_centres_cm()):
+            layer, i = divmod(n, len(LAYER_XY_CM))
+            handle = scene.add_box(
+                f"/robot/voxel{layer}{i}",
+                dimensions=(0.94 * VOXEL_CM,) * 3,
+                color=VOXEL_COLOR,
+                opacity=0.55,
+                position=tuple(centre),
+            )
+            self.voxels.append((i, handle, centre))
         self.feet = []
-        for k, (x, y) in enumerate(feet_xy):
+        for k, (voxel, (x, y)) in enumerate(zip(FOOT_VOXELS, feet_xy_cm(), strict=True)):
             handle = scene.add_box(
                 f"/robot/foot{k}", dimensions=(1.2, 1.2, FOOT_CM), color=FOOT_COLOR, position=(x, y, FOOT_CM / 2)
             )
-            self.feet.append((k, handle, np.array([x, y, FOOT_CM / 2])))
+            self.feet.append((voxel, handle, np.array([x, y, FOOT_CM / 2])))
         self.actuators = scene.add_line_segments(
             "/robot/actuators",
             points=actuator_segments(np.full(4, 0.5)),
@@ -129,9 +135,7 @@ class RobotScene:
             thickness=0.5,
         )
         self.markers = [
-            scene.add_icosphere(
-                f"/markers/{k}", radius=0.45, color=MARKER_COLOR, position=(0.0, 0.0, FOOT_CM + 2 * VOXEL_CM + 0.3)
-            )
+            scene.add_icosphere(f"/markers/{k}", radius=0.45, color=MARKER_COLOR, position=(0.0, 0.0, TOP_CM + 0.3))
             for k in range(3)
         ]
         server.initial_camera.position = (-7.0, -17.0, 13.0)
@@ -149,9 +153,9 @@ class RobotScene:
                 if i in offsets:
                     dx, dz = offsets[i]
                     handle.position = (base[0] + dx, base[1], base[2] + dz)
-            for k, handle, base in self.feet:
-                if k < 2:
-                    dx, dz = offsets[FRONT_LEFT if k == 0 else FRONT_RIGHT]
+            for voxel, handle, base in self.feet:
+                if voxel in offsets:
+                    dx, dz = offsets[voxel]
                     handle.position = (base[0] + dx, base[1], base[2] + dz)
             self.actuators.points = actuator_segments(z).astype(np.float32)
             self.actuators.colors = colors

@@ -123,3 +123,23 @@ def test_the_floor_and_the_view_follow_a_robot_that_walked_away():
         assert look[0] - look0[0] == pytest.approx(-40.0, abs=1e-9) and look[1] == pytest.approx(look0[1])
     finally:
         server.stop()
+
+
+def test_the_3d_robot_is_the_body_the_video_renderer_draws():
+    import viser
+
+    from hardware.geometry import FOOT_VOXELS, feet_xy_cm, voxel_centres_cm
+    from tests.server.helpers import free_port
+    from web.robot_scene import RobotScene
+
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    try:
+        scene = RobotScene(server)
+        boxes = np.array([handle.position for _, handle, _ in scene.voxels])
+        np.testing.assert_allclose(boxes, voxel_centres_cm())  # ten voxels in two layers, where the geometry says
+        assert len({round(z, 6) for z in boxes[:, 2]}) == 2
+        feet = np.array([handle.position for _, handle, _ in scene.feet])
+        np.testing.assert_allclose(feet[:, :2], feet_xy_cm())  # under four of the bottom voxels
+        assert [voxel for voxel, _, _ in scene.feet] == list(FOOT_VOXELS)
+    finally:
+        server.stop()
