@@ -321,7 +321,11 @@ class Dashboard:
         tabs = gui.add_tab_group()
         with tabs.add_tab("Network"):
             options = plots.activity_options(network.modules)
-            self.activity_plot = gui.add_uplot(_placeholder(options), **options, title="Module activity", height=170)
+            self._latch_cells = [network.module_cells(m)[:2] for m in network.modules]  # E1, E2
+            self._stimulus_cells = [network.labels.index(c) for c in plots.STIMULUS_CELLS if c in network.labels]
+            self.activity_plot = gui.add_uplot(
+                _placeholder(options), **options, title="Module activity (spikes of E1 and E2)", height=200
+            )
             self.voltage_plots = {}
             for module in network.modules:
                 options = plots.voltage_options(module)
@@ -470,7 +474,7 @@ class Dashboard:
         with self.viser.atomic():
             for module, plot in self.voltage_plots.items():
                 plot.data = plots.voltage_data(fast, network.module_cells(module))
-            data = plots.activity_data(slow)
+            data = plots.activity_data(slow, self._latch_cells, self._stimulus_cells)
             if len(data[0]) > 1:
                 self.activity_plot.data = data
                 self.extension_plot.data = plots.extension_data(slow)

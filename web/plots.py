@@ -12,7 +12,6 @@ import numpy as np
 
 CELL_COLORS = {"E1": "#d9480f", "E2": "#1971c2", "I": "#2f9e44"}
 ACTUATOR_COLORS = ("#e8590c", "#1c7ed6", "#f08c00", "#7048e8")
-MODULE_COLORS = ("#e03131", "#f08c00", "#2f9e44", "#1971c2")
 #: A spike is drawn as a peak at this voltage (mV): frames sample v every 10 ms, far slower than a spike.
 SPIKE_PEAK_MV = 30.0
 VOLTAGE_WINDOW_S = 2.0
@@ -61,16 +60,42 @@ def voltage_data(rows: dict, cells: list[int]) -> tuple[np.ndarray, ...]:
     return (ago(rows["t_s"]), *traces)
 
 
+#: Forward modules in warm colours, the reverse ring's (rA..rD) in cool ones: A and rA must not look alike.
+FORWARD_COLORS = ("#c92a2a", "#e8590c", "#f59f00", "#a61e4d")
+REVERSE_COLORS = ("#1864ab", "#0c8599", "#5f3dc4", "#2b8a3e")
+STIMULUS_COLOR = "#fa5252"
+#: The sensory neurons whose spikes mark a stimulus on the raster.
+STIMULUS_CELLS = ("aversive", "aversive_r")
+#: Most spike rows sent to the raster (60 s of a module firing every 20 ms is 3000).
+MAX_SPIKE_ROWS = 6000
+
+
+def module_color(module: str, index: int) -> str:
+    """The module's colour on every plot: warm for the forward ring, cool for the reverse one."""
+    palette = REVERSE_COLORS if module.startswith("r") else FORWARD_COLORS
+    return palette[index % len(palette)]
+
+
 def activity_options(modules: list[str]) -> dict:
-    series = [{"label": "t - now (s)"}] + [
-        {"label": m, "stroke": MODULE_COLORS[i % 4], "width": 2.0} for i, m in enumerate(modules)
-    ]
+    """A spike raster: one row per module (named on the axis, the first at the top), stimuli above them."""
     n = len(modules)
+    forward = [m for m in modules if not m.startswith("r")]
+    reverse = [m for m in modules if m.startswith("r")]
+    colors = {m: module_color(m, group.index(m)) for group in (forward, reverse) for m in group}
+    dots = {"show": True, "size": 5}
+    series = [{"label": "t - now (s)"}]
+    series += [{"label": m, "stroke": colors[m], "width": 2.0, "points": dots | {"fill": colors[m]}} for m in modules]
+    stimulus_dots = {"show": True, "size": 10, "fill": STIMULUS_COLOR, "stroke": STIMULUS_COLOR}
+    series.append({"label": "stimulus", "stroke": STIMULUS_COLOR, "width": 2.0, "points": stimulus_dots})
+    rows = tuple(float(k) for k in range(n + 1))
+    names = tuple(reversed(modules)) + ("stimulus",)
+    x_axis, y_axis = axes("", 72)
+    y_axis = {k: v for k, v in y_axis.items() if k != "label"} | {"splits": rows, "values": names}
     return {
         "series": tuple(series),
-        "scales": x_scale(SLOW_WINDOW_S) | {"y": {"range": (-0.2, n + 0.1)}},
+        "scales": x_scale(SLOW_WINDOW_S) | {"y": {"range": (-0.6, n + 0.6)}},
         "legend": LEGEND,
-        "axes": axes("module (top: first)", 44),
+        "axes": (x_axis, y_axis),
     }
 
 
@@ -81,21 +106,25 @@ def block_reduce(rows: dict, max_points: int = MAX_POINTS) -> tuple[np.ndarray, 
     return np.arange(0, (n // k) * k, k), k
 
 
-def activity_data(rows: dict) -> tuple[np.ndarray, ...]:
-    """One logic-analyser trace per module, stacked: high while the module is active.
+def activity_data(rows: dict, module_cells: list[list[int]], stimulus_cells: list[int]) -> tuple[np.ndarray, ...]:
+    """The raster's series: per module, its row's height at each frame in which one of its latch cells (E1, E2)
+    spiked, and the stimulus row's where a stimulus neuron spiked; NaN elsewhere.
 
-    Each plotted point covers a block of frames and is high if the module was
-    active in any of them, so a short activation is never lost to decimation.
+    Only frames with a spike are sent (and the window's ends), so no spike is lost to decimation and a module
+    is drawn at exactly the times it fired: a burst as a bar of dots, fast cycling as separate marks.
     """
-    active = rows["active"]
-    idx, k = block_reduce(rows)
-    n_modules = active.shape[1]
-    if k > 1 and len(idx):
-        blocks = active[: len(idx) * k].reshape(len(idx), k, n_modules).any(axis=1)
-    else:
-        blocks = active[idx]
-    traces = [(n_modules - 1 - j) + 0.8 * blocks[:, j] for j in range(n_modules)]
-    return (ago(rows["t_s"])[idx], *[t.astype(np.float64) for t in traces])
+    spiked = rows["spiked"]
+    n = len(module_cells)
+    fired = np.zeros((len(spiked), n + 1), bool)
+    for j, cells in enumerate(module_cells):
+        fired[:, j] = spiked[:, cells].any(axis=1)
+    if stimulus_cells:
+        fired[:, n] = spiked[:, stimulus_cells].any(axis=1)
+    keep = np.flatnonzero(fired.any(axis=1))[-MAX_SPIKE_ROWS:]
+    keep = np.unique(np.concatenate([[0], keep, [len(spiked) - 1]])) if len(spiked) else keep
+    heights = np.array([n - 1 - j for j in range(n)] + [n], float)
+    traces = np.where(fired[keep], heights, np.nan)
+    return (ago(rows["t_s"])[keep], *[traces[:, j] for j in range(n + 1)])
 
 
 def extension_options() -> dict:

@@ -74,7 +74,18 @@ def test_stimulus_button_reverses_the_robot(chromium, served):
             "(want) => /Direction:\\s*" + expected + "/.test(document.body.innerText)", arg=expected, timeout=10_000
         )
         assert direction_on_page(page) == expected
+    # The raster names the reverse ring's modules and marks both stimuli (red dots on the stimulus row).
+    legend = page.locator(".uplot-container").first.inner_text()
+    assert all(name in legend for name in ("A", "rA", "rD", "stimulus")), legend
+    time.sleep(1.0)
+    raster = png_pixels(base64.b64decode(page.evaluate(RASTER_JS).split(",", 1)[1]))
+    b, g, r = (raster[:, :, k].astype(int) for k in range(3))
+    stimulus_red = (r > 235) & (abs(g - 82) < 25) & (abs(b - 82) < 25)  # the stimulus dots' fill, #fa5252
+    assert stimulus_red.sum() > 10, "no stimulus mark on the raster"
     page.close()
+
+
+RASTER_JS = "() => document.querySelector('.uplot-container canvas').toDataURL('image/png')"
 
 
 def test_errors_from_the_server_appear_on_the_page(chromium, served):

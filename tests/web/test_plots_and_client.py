@@ -39,15 +39,47 @@ def test_spikes_show_as_peaks_in_the_voltage_trace():
     assert e2[4] == plots.SPIKE_PEAK_MV and np.all(np.delete(e2, 4) < -50) and np.all(e1 < -50)
 
 
-def test_a_short_activation_survives_decimation_of_the_raster():
-    history = History(n_cells=6, n_modules=2)
-    n = 6000  # 60 s at 100 Hz: decimated to at most MAX_POINTS
-    for k in range(n):
-        history.append(frame(10.0 * k, active=(k == 3001, k > 3000)))
-    t, a, b = plots.activity_data(history.last(n))
-    assert len(t) <= plots.MAX_POINTS
-    assert a.max() == pytest.approx(1.8) and (a > 1).sum() == 1  # A was active for one frame: still drawn
-    assert b.min() == 0.0 and b.max() == pytest.approx(0.8)
+MODULES = ["A", "B", "C", "D", "rA", "rB", "rC", "rD"]
+
+
+def _raster_history(n_frames, spikes_at):
+    # 8 modules of 3 cells (E1, E2, I) and the stimulus neuron (cell 24); spikes_at(k) the cells of frame k.
+    history = History(n_cells=25, n_modules=8, capacity=n_frames)
+    for k in range(n_frames):
+        history.append(frame(10.0 * k, 25, MODULES, spikes_at(k), (False,) * 8))
+    cells = [[3 * j, 3 * j + 1] for j in range(8)]
+    return history.last(n_frames), cells
+
+
+def test_the_raster_draws_each_module_where_its_cells_spiked_even_when_the_gait_cycles_fast():
+    # k_p = 0: the ring cycles fast; blocks of sampled flags painted all four modules permanently on.
+    rows, cells = _raster_history(6000, lambda k: [3 * ((k // 3) % 4) + 1] if k % 3 == 0 else [])
+    t, *series = plots.activity_data(rows, cells, [24])
+    drawn = np.isfinite(np.array(series[:4]))
+    assert drawn.sum() == 2000  # every spike of the 60 s, none lost to decimation ...
+    assert drawn.sum(axis=0).max() == 1  # ... and one module at a time, as they fired
+    for j in range(4):
+        assert np.allclose(np.array(series[j])[drawn[j]], 7 - j)  # module j's row, A at the top
+    assert not np.isfinite(np.array(series[4:8])).any()  # the reverse ring stayed silent
+    assert t[0] == pytest.approx(-59.99) and t[-1] == 0.0  # the window's ends are kept
+
+
+def test_the_raster_marks_each_stimulus_above_the_modules():
+    rows, cells = _raster_history(500, lambda k: [24] if k == 200 else [])
+    t, *series = plots.activity_data(rows, cells, [24])
+    stimulus = np.array(series[8])
+    assert np.isfinite(stimulus).sum() == 1 and t[np.isfinite(stimulus)][0] == pytest.approx(-2.99)
+    assert stimulus[np.isfinite(stimulus)][0] == 8.0  # the row above the eight modules
+
+
+def test_the_raster_names_its_rows_and_gives_forward_and_reverse_modules_their_own_colours():
+    options = plots.activity_options(MODULES)
+    y_axis = options["axes"][1]
+    assert y_axis["values"] == ("rD", "rC", "rB", "rA", "D", "C", "B", "A", "stimulus")
+    assert y_axis["splits"] == tuple(float(k) for k in range(9))  # one label per row, no numbers
+    colors = [series["stroke"] for series in options["series"][1:9]]
+    assert len(set(colors)) == 8  # A and rA no longer alike
+    assert [series["label"] for series in options["series"][1:]] == [*MODULES, "stimulus"]
 
 
 def test_lateness_is_plotted_on_a_log_scale_that_keeps_p50_visible_under_a_large_max():
