@@ -332,6 +332,19 @@ class Dashboard:
                 self.voltage_plots[module] = gui.add_uplot(
                     _placeholder(options), **options, title=f"Module {module}: membrane potentials", height=130
                 )
+            # Any cell by name, the ones no module plot shows too (muscles, the stimulus neurons).
+            chosen = plots.default_chosen_cells(list(network.labels))
+            self.gui_cells = [
+                gui.add_dropdown(f"Cell {k + 1}", options=tuple(network.labels), initial_value=label)
+                for k, label in enumerate(chosen)
+            ]
+            self._chosen_cells = [network.labels.index(label) for label in chosen]
+            options = plots.chosen_cells_options(chosen)
+            self.chosen_plot = gui.add_uplot(
+                _placeholder(options), **options, title="Chosen cells: membrane potentials", height=150
+            )
+            for dropdown in self.gui_cells:
+                dropdown.on_update(lambda _event: self._choose_cells())
         with tabs.add_tab("Robot"):
             # The live camera's part shows first, once the server reports a camera (cpgbot serve --camera SOURCE).
             self.gui_camera = gui.add_markdown("", visible=False)
@@ -469,11 +482,19 @@ class Dashboard:
         slow = history.last(int(plots.SLOW_WINDOW_S * 100))
         return fast, slow
 
+    def _choose_cells(self) -> None:
+        """A cell picked in a dropdown: the plot's series are renamed and its data follow from the next frame."""
+        labels = [dropdown.value for dropdown in self.gui_cells]
+        network = self.state.network
+        self._chosen_cells = [network.labels.index(label) for label in labels]
+        self.chosen_plot.series = plots.chosen_cells_options(labels)["series"]
+
     def _update_plots(self, fast: dict, slow: dict) -> None:
         network = self.state.network
         with self.viser.atomic():
             for module, plot in self.voltage_plots.items():
                 plot.data = plots.voltage_data(fast, network.module_cells(module))
+            self.chosen_plot.data = plots.voltage_data(fast, list(self._chosen_cells))
             data = plots.activity_data(slow, self._latch_cells, self._stimulus_cells)
             if len(data[0]) > 1:
                 self.activity_plot.data = data

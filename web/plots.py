@@ -54,6 +54,32 @@ def voltage_options(module: str) -> dict:
     }
 
 
+#: The chosen-cells plot's series colours, one per slot.
+CHOSEN_COLORS = ("#e8590c", "#1971c2", "#2f9e44")
+CHOSEN_SLOTS = 3
+
+
+def chosen_cells_options(labels: list[str]) -> dict:
+    """Membrane potentials of cells the user picks by name (any of the network's, muscles and stimuli too)."""
+    series = [{"label": "t - now (s)"}] + [
+        {"label": label, "stroke": CHOSEN_COLORS[k % len(CHOSEN_COLORS)], "width": 1.25}
+        for k, label in enumerate(labels)
+    ]
+    return {
+        "series": tuple(series),
+        "scales": x_scale(VOLTAGE_WINDOW_S) | {"y": {"range": (-90.0, 40.0)}},
+        "legend": LEGEND,
+        "axes": axes("mV", 44),
+    }
+
+
+def default_chosen_cells(labels: list[str]) -> list[str]:
+    """What the chosen-cells plot starts with: the stimulus neurons the button drives, then a muscle cell."""
+    first = [c for c in STIMULUS_CELLS if c in labels] + [c for c in labels if c.startswith("ext")][:1]
+    rest = [c for c in labels if c not in first]
+    return (first + rest)[:CHOSEN_SLOTS]
+
+
 def voltage_data(rows: dict, cells: list[int]) -> tuple[np.ndarray, ...]:
     """Time and the three voltages of one module, each spike since the previous frame shown as a peak."""
     traces = [np.where(rows["spiked"][:, c], SPIKE_PEAK_MV, rows["v"][:, c]) for c in cells]

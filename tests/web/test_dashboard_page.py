@@ -164,3 +164,16 @@ def test_pages_survive_the_server_going_away_and_coming_back(chromium, tmp_path)
         dashboard.terminate()
         dashboard.wait(timeout=15)
     assert dashboard.returncode == 0, (tmp_path / "dashboard.log").read_text()
+
+
+def test_any_cell_can_be_chosen_for_the_voltage_plot(chromium, served):
+    # Ten of the 34 cells were never shown (muscles, aversive, aversive_r): the neuron the button drives too.
+    page = open_dashboard(chromium, served.dashboard_url)
+    chosen = page.locator(".uplot-container", has_text="aversive_r")
+    chosen.wait_for(timeout=15_000)
+    assert "aversive" in chosen.inner_text() and "ext1" in chosen.inner_text()
+    page.get_by_role("combobox", name="Cell 3").click()
+    page.get_by_role("option", name="flex2", exact=True).click()
+    page.locator(".uplot-container", has_text="flex2").wait_for(timeout=10_000)
+    assert "ext1" not in page.locator(".uplot-container", has_text="flex2").inner_text()
+    page.close()

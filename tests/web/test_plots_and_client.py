@@ -175,3 +175,18 @@ def test_the_3d_robot_is_the_body_the_video_renderer_draws():
         assert [voxel for voxel, _, _ in scene.feet] == list(FOOT_VOXELS)
     finally:
         server.stop()
+
+
+def test_the_cells_no_module_plot_shows_can_be_chosen_and_start_with_the_stimulus_neurons():
+    labels = [f"{m}.{c}" for m in MODULES for c in ("E1", "E2", "I")] + ["ext1", "flex1", "aversive", "aversive_r"]
+    chosen = plots.default_chosen_cells(labels)
+    assert chosen == ["aversive", "aversive_r", "ext1"]  # the neuron the button drives, and a muscle cell
+    options = plots.chosen_cells_options(chosen)
+    assert [series["label"] for series in options["series"][1:]] == chosen
+    history = History(n_cells=len(labels), n_modules=8)
+    for k in range(10):
+        history.append(
+            frame(10.0 * k, len(labels), MODULES, [labels.index("aversive")] if k == 5 else [], (False,) * 8)
+        )
+    t, aversive, _, _ = plots.voltage_data(history.last(10), [labels.index(c) for c in chosen])
+    assert aversive[5] == plots.SPIKE_PEAK_MV and np.all(np.delete(aversive, 5) < -50)
