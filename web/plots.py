@@ -108,11 +108,18 @@ def activity_options(modules: list[str]) -> dict:
     forward = [m for m in modules if not m.startswith("r")]
     reverse = [m for m in modules if m.startswith("r")]
     colors = {m: module_color(m, group.index(m)) for group in (forward, reverse) for m in group}
-    dots = {"show": True, "size": 5}
-    series = [{"label": "t - now (s)"}]
-    series += [{"label": m, "stroke": colors[m], "width": 2.0, "points": dots | {"fill": colors[m]}} for m in modules]
-    stimulus_dots = {"show": True, "size": 10, "fill": STIMULUS_COLOR, "stroke": STIMULUS_COLOR}
-    series.append({"label": "stimulus", "stroke": STIMULUS_COLOR, "width": 2.0, "points": stimulus_dots})
+    colors["stimulus"] = STIMULUS_COLOR
+
+    def marks(label: str, size: float) -> dict:
+        # Marks only: uPlot joins a series' points across NaN (viser sends typed arrays, which have no null), so
+        # a line would run between a module's bursts; the axis names the rows, so the legend is left out.
+        return {
+            "label": label,
+            "stroke": "rgba(0,0,0,0)",
+            "points": {"show": True, "size": size, "width": 0.5, "fill": colors[label], "stroke": colors[label]},
+        }
+
+    series = [{"label": "t - now (s)"}, *(marks(m, 5.0) for m in modules), marks("stimulus", 10.0)]
     rows = tuple(float(k) for k in range(n + 1))
     names = tuple(reversed(modules)) + ("stimulus",)
     x_axis, y_axis = axes("", 72)
@@ -120,7 +127,7 @@ def activity_options(modules: list[str]) -> dict:
     return {
         "series": tuple(series),
         "scales": x_scale(SLOW_WINDOW_S) | {"y": {"range": (-0.6, n + 0.6)}},
-        "legend": LEGEND,
+        "legend": {"show": False},
         "axes": (x_axis, y_axis),
     }
 

@@ -11,6 +11,7 @@ import pytest
 
 from tests.server.helpers import TEST_WATCHDOG_MS, Server, free_port
 from tests.web.conftest import open_dashboard
+from web import plots
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -74,14 +75,17 @@ def test_stimulus_button_reverses_the_robot(chromium, served):
             "(want) => /Direction:\\s*" + expected + "/.test(document.body.innerText)", arg=expected, timeout=10_000
         )
         assert direction_on_page(page) == expected
-    # The raster names the reverse ring's modules and marks both stimuli (red dots on the stimulus row).
-    legend = page.locator(".uplot-container").first.inner_text()
-    assert all(name in legend for name in ("A", "rA", "rD", "stimulus")), legend
+    # The raster shows the reverse ring in its own colours and marks both stimuli.
     time.sleep(1.0)
-    raster = png_pixels(base64.b64decode(page.evaluate(RASTER_JS).split(",", 1)[1]))
-    b, g, r = (raster[:, :, k].astype(int) for k in range(3))
-    stimulus_red = (r > 235) & (abs(g - 82) < 25) & (abs(b - 82) < 25)  # the stimulus dots' fill, #fa5252
-    assert stimulus_red.sum() > 10, "no stimulus mark on the raster"
+    raster = png_pixels(base64.b64decode(page.evaluate(RASTER_JS).split(",", 1)[1])).astype(int)
+
+    def marks_of(hex_color):
+        rgb = np.array([int(hex_color[k : k + 2], 16) for k in (1, 3, 5)])
+        return (np.abs(raster[:, :, ::-1] - rgb).max(axis=2) < 30).sum()
+
+    assert marks_of(plots.STIMULUS_COLOR) > 20, "no stimulus mark on the raster"
+    assert marks_of(plots.REVERSE_COLORS[3]) > 20, "rD (the reverse ring's entry) is not drawn"
+    assert marks_of(plots.FORWARD_COLORS[0]) > 20, "A is not drawn"
     page.close()
 
 

@@ -77,7 +77,7 @@ def test_the_raster_names_its_rows_and_gives_forward_and_reverse_modules_their_o
     y_axis = options["axes"][1]
     assert y_axis["values"] == ("rD", "rC", "rB", "rA", "D", "C", "B", "A", "stimulus")
     assert y_axis["splits"] == tuple(float(k) for k in range(9))  # one label per row, no numbers
-    colors = [series["stroke"] for series in options["series"][1:9]]
+    colors = [series["points"]["fill"] for series in options["series"][1:9]]
     assert len(set(colors)) == 8  # A and rA no longer alike
     assert [series["label"] for series in options["series"][1:]] == [*MODULES, "stimulus"]
 
