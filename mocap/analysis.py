@@ -149,3 +149,64 @@ def _turning_point(t: np.ndarray, d: np.ndarray, lo: float, hi: float) -> float:
     slope_before = np.sign(np.mean(np.diff(d[t < lo][-20:]))) if (t < lo).sum() > 2 else 1.0
     k = int(np.argmax(di) if slope_before > 0 else np.argmin(di))
     return float(ti[k])
+
+
+#: The cycle's two half-waves must each swing the bend past this fraction of its typical amplitude, so that
+#: tracking noise around a crossing does not count as a cycle.
+CYCLE_HYSTERESIS = 0.3
+#: Fewer whole gait cycles than this and the speed's spread from cycle to cycle is not known.
+MIN_CYCLES = 2
+
+
+@dataclass(frozen=True)
+class GaitCycles:
+    """Whole gait cycles in a clip: where each begins (s), each one's speed (cm/min) and what they give."""
+
+    starts_s: np.ndarray
+    speeds_cm_per_min: np.ndarray
+
+    @property
+    def count(self) -> int:
+        return len(self.speeds_cm_per_min)
+
+    @property
+    def period_s(self) -> float | None:
+        return float(np.median(np.diff(self.starts_s))) if self.count else None
+
+    @property
+    def stderr_cm_per_min(self) -> float | None:
+        """The standard error of the mean speed from the cycles' spread; None below MIN_CYCLES."""
+        if self.count < MIN_CYCLES:
+            return None
+        return float(np.std(self.speeds_cm_per_min, ddof=1) / np.sqrt(self.count))
+
+
+def gait_cycles(t_s: np.ndarray, tracks_cm: np.ndarray, axis_cm: np.ndarray, d_cm: np.ndarray) -> GaitCycles:
+    """Whole cycles of the gait, found from the bend: the front markers' difference along the forward axis,
+    which the bend actuators swing once a cycle (the left front marker forward, the right one back).
+
+    A cycle begins where the bend crosses its median upwards after having been below it by the hysteresis;
+    a cycle's speed is the centroid's displacement ``d_cm`` from its start to the next one's over the time.
+    """
+    bend = (tracks_cm[:, 0] - tracks_cm[:, 1]) @ axis_cm
+    ok = np.isfinite(bend)
+    none = GaitCycles(np.empty(0), np.empty(0))
+    if ok.sum() < 10:
+        return none
+    t, b = t_s[ok], bend[ok] - np.median(bend[ok])
+    h = CYCLE_HYSTERESIS * 0.5 * (np.percentile(b, 95) - np.percentile(b, 5))
+    if h <= 0:
+        return none
+    starts, armed = [], False
+    for k in range(1, len(b)):
+        if b[k] < -h:
+            armed = True
+        elif armed and b[k - 1] < 0 <= b[k] and t[k] - t[k - 1] < 1.0:  # a crossing seen, not across a gap
+            starts.append(t[k - 1] + (t[k] - t[k - 1]) * (-b[k - 1]) / (b[k] - b[k - 1]))
+            armed = False
+    starts_s = np.array(starts)
+    seen = np.isfinite(d_cm)
+    if len(starts_s) < 2 or seen.sum() < 2:
+        return GaitCycles(starts_s, np.empty(0))
+    d_at = np.interp(starts_s, t_s[seen], d_cm[seen])
+    return GaitCycles(starts_s, np.diff(d_at) / np.diff(starts_s) * 60.0)

@@ -9,11 +9,14 @@ from pathlib import Path
 import numpy as np
 
 from mocap.analysis import (
+    MIN_CYCLES,
+    GaitCycles,
     SpeedFit,
     centroid_track,
     direction_segments,
     fit_speed,
     forward_axis,
+    gait_cycles,
     scale_cm_per_px,
     undistort,
 )
@@ -53,6 +56,7 @@ class MocapResult:
     displacement_cm: np.ndarray | None = None
     marker_displacement_cm: np.ndarray | None = None
     speed: SpeedFit | None = None
+    cycles: GaitCycles | None = None
     segments: list[dict] = field(default_factory=list)
     last_frame: np.ndarray | None = None
     color: dict = field(default_factory=dict)
@@ -71,12 +75,34 @@ class MocapResult:
             "scale_cm_per_px": self.scale_cm_per_px,
             "forward_axis": None if self.axis is None else [float(v) for v in self.axis],
             "speed_cm_per_min": None if self.speed is None else self.speed.speed_cm_per_min,
-            "speed_stderr": None if self.speed is None else self.speed.stderr_cm_per_min,
+            **self._uncertainty(),
             "distance_cm": None if self.displacement_cm is None else _span(self.displacement_cm),
             "segments": self.segments,
             "marker_names": list(MARKER_NAMES),
             "frames_with_all_markers": int(np.all(np.isfinite(self.tracks_px[:, :, 0]), axis=1).sum()),
             "color": self.color | ({"description": color_sentence(self.color)} if self.color else {}),
+        }
+
+    def _uncertainty(self) -> dict:
+        # The gait moves the robot in steps, so frame-to-frame scatter about one line understates how well a
+        # short clip knows its speed: with two or more whole cycles the error comes from their spread.
+        cycles = self.cycles if self.cycles is not None else GaitCycles(np.empty(0), np.empty(0))
+        regression = None if self.speed is None else self.speed.stderr_cm_per_min
+        from_cycles = cycles.stderr_cm_per_min
+        warnings = []
+        if self.speed is not None and from_cycles is None:
+            warnings.append(
+                f"{cycles.count} whole gait cycle(s) in the clip, fewer than {MIN_CYCLES}: the speed's error "
+                "from cycle to cycle is unknown and the quoted one (the regression's) is a lower bound; film "
+                "at least two or three whole cycles"
+            )
+        return {
+            "speed_stderr": from_cycles if from_cycles is not None else regression,
+            "speed_stderr_from": "cycles" if from_cycles is not None else "regression",
+            "gait_period_s": cycles.period_s,
+            "whole_cycles": cycles.count,
+            "cycle_speeds_cm_per_min": [float(v) for v in cycles.speeds_cm_per_min],
+            "warnings": warnings,
         }
 
 
@@ -174,6 +200,7 @@ def analyze_video(
     displacement = (centroid - centroid[np.isfinite(centroid[:, 0])][0]) @ axis_cm
     per_marker = (tracks_cm - np.nanmean(tracks_cm[:10], axis=0)) @ axis_cm
     speed = fit_speed(t_s, displacement)
+    cycles = gait_cycles(t_s, tracks_cm, axis_cm, displacement)
     segments = []
     for start, end in direction_segments(t_s, displacement, config.min_segment_s):
         margin = min(1.0, 0.1 * (end - start))
@@ -200,6 +227,7 @@ def analyze_video(
         displacement_cm=displacement,
         marker_displacement_cm=per_marker,
         speed=speed,
+        cycles=cycles,
         segments=segments,
         **base,
     )

@@ -202,6 +202,13 @@ class ApiWorker:
             )
 
 
+def _uncertainty_words(summary: dict) -> str:
+    """Where a mocap speed's ± comes from, in words."""
+    if summary.get("speed_stderr_from") == "cycles":
+        return f"from {summary['whole_cycles']} whole gait cycles of {summary['gait_period_s']:.1f} s"
+    return "regression only"
+
+
 def _placeholder(options: dict) -> tuple[np.ndarray, ...]:
     """Two points of zeros until the first frames arrive (uPlot needs at least two)."""
     return (np.array([-1.0, 0.0]),) + tuple(np.zeros(2) for _ in options["series"][1:])
@@ -587,8 +594,10 @@ class Dashboard:
             self.gui_mocap.content = (
                 f"**{name}**: {s['frames']} frames, scale {s['scale_cm_per_px']:.4f} cm/px; "
                 f"{html.escape(s.get('color', {}).get('description', ''))}\n\n"
-                f"**Forward speed: {s['speed_cm_per_min']:.3f} ± {s['speed_stderr']:.3f} cm/min**\n\n"
-                f"| direction | time (s) | speed (cm/min) |\n|---|---|---|\n{rows}"
+                f"**Forward speed: {s['speed_cm_per_min']:.3f} ± {s['speed_stderr']:.3f} cm/min**"
+                f" ({_uncertainty_words(s)})\n\n"
+                + "".join(f"⚠ {html.escape(w)}\n\n" for w in s.get("warnings", []))
+                + f"| direction | time (s) | speed (cm/min) |\n|---|---|---|\n{rows}"
             )
             self.gui_traces.content = _image_html(view.images["traces.png"], "marker traces")
             self.gui_displacement.content = _image_html(view.images["displacement.png"], "forward displacement")

@@ -39,7 +39,11 @@ def mocap(
         raise typer.Exit(code=3)
     speed, err = info["speed_cm_per_min"], info["speed_stderr"]
     parts = ", ".join(f"{s['direction']} {s['speed_cm_per_min']:+.2f} cm/min" for s in info["segments"])
+    cycles = info["whole_cycles"]
+    across = f"over {cycles} whole gait cycles" if info["speed_stderr_from"] == "cycles" else "regression only"
     typer.echo(
         f"{video}: {info['frames']} frames, scale {info['scale_cm_per_px']:.4f} cm/px, forward speed "
-        f"{speed:.3f} +- {err:.3f} cm/min ({parts}); {info['color']['description']}; wrote {out}"
+        f"{speed:.3f} +- {err:.3f} cm/min ({across}; {parts}); {info['color']['description']}; wrote {out}"
     )
+    for warning in info["warnings"]:
+        typer.secho(f"warning: {warning}", err=True, fg=typer.colors.YELLOW)

@@ -160,3 +160,22 @@ def test_a_front_marker_that_leaves_the_view_does_not_drag_the_centroid(leaving)
     seen[t_s > 30.0, 1 - leaving] = np.nan  # and the other one after it
     error = np.abs(centroid_track(seen) - truth)[:, 0]
     assert error.max() < 0.01  # cm: the rear marker with its offset, not the gait
+
+
+def test_the_speed_error_comes_from_whole_gait_cycles(plain):
+    # The gait moves the robot in steps; a clip of several cycles quotes the spread of their speeds.
+    rendered, result = plain
+    summary = result.summary()
+    truth = true_speed(rendered)
+    assert summary["whole_cycles"] == 3 and summary["gait_period_s"] == pytest.approx(16.0, abs=0.3)
+    assert summary["speed_stderr_from"] == "cycles" and summary["warnings"] == []
+    assert np.allclose(summary["cycle_speeds_cm_per_min"], truth, rtol=0.02)
+    assert 0 < summary["speed_stderr"] < 0.05 * truth
+
+
+@pytest.mark.slow
+def test_a_clip_shorter_than_two_gait_cycles_says_its_error_is_not_known(render):
+    rendered = render("short", duration_s=20.0, **HALF_720P)  # one and a quarter cycles
+    summary = analyze_video(rendered.video).summary()
+    assert summary["whole_cycles"] < 2 and summary["speed_stderr_from"] == "regression"
+    assert len(summary["warnings"]) == 1 and "fewer than 2" in summary["warnings"][0]
