@@ -202,9 +202,12 @@ def analyze_video(
     speed = fit_speed(t_s, displacement)
     cycles = gait_cycles(t_s, tracks_cm, axis_cm, displacement)
     segments = []
-    for start, end in direction_segments(t_s, displacement, config.min_segment_s):
+    spans = direction_segments(t_s, displacement, config.min_segment_s)
+    for k, (start, end) in enumerate(spans):
+        # The turn-round itself is left out of both its segments; a clip's own ends are kept, so a run with
+        # one direction gets exactly the headline's fit.
         margin = min(1.0, 0.1 * (end - start))
-        inside = (t_s >= start + margin) & (t_s <= end - margin)
+        inside = (t_s >= start + (margin if k > 0 else 0.0)) & (t_s <= end - (margin if k < len(spans) - 1 else 0.0))
         fit = fit_speed(t_s[inside], displacement[inside])
         if fit is None:
             continue

@@ -48,6 +48,8 @@ def test_speed_within_two_percent(plain):
     assert 0 < result.speed.stderr_cm_per_min < 0.05 * truth
     assert result.scale_cm_per_px == pytest.approx(1 / 30.0, rel=0.01)
     assert len(result.segments) == 1 and result.segments[0]["direction"] == "forward"
+    # One direction over the whole clip: the segment is the headline (they disagreed, 2.802 against +2.971).
+    assert result.segments[0]["speed_cm_per_min"] == result.speed.speed_cm_per_min
 
 
 @pytest.mark.slow
