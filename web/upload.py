@@ -40,7 +40,7 @@ _HANDLER = """(function (input) {
     input.disabled = false; input.value = '';
     if (xhr.status === 202) {
       bar.value = 1; label.dataset.state = 'uploaded'; label.dataset.job = body.id;
-      label.textContent = 'uploaded ' + file.name + '; analysing (job ' + body.id + ')';
+      label.textContent = 'uploaded ' + file.name + ' as job ' + body.id + ': its analysis shows below';
     } else {
       label.dataset.state = 'refused';
       label.textContent = 'refused (' + xhr.status + '): ' + (body.detail || xhr.statusText);

@@ -133,6 +133,7 @@ def test_uploading_a_520_mb_video_shows_its_true_speed(chromium, served, walk_vi
     page.locator("#cpgbot-video").set_input_files(str(big))
     page.locator('.cpgbot-upload-status[data-state="uploaded"]').wait_for(timeout=180_000)
     page.get_by_text("Forward speed:").wait_for(timeout=120_000)
+    assert "analysing" not in page.inner_text("body")  # the upload line no longer says so under the result
     speed = float(re.search(r"Forward speed:\s*([-\d.]+)", page.inner_text("body")).group(1))
     assert speed == pytest.approx(truth, rel=0.05)
     assert page.locator('img[alt="marker traces"]').count() == 1
