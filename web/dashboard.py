@@ -66,7 +66,7 @@ class MocapView:
     filename: str | None = None
     error: str | None = None
     summary: dict | None = None
-    images: dict[str, bytes] | None = None
+    images: dict[str, bytes] | None = None  # the result's files by name: the two figures, tracks.csv, summary.json
     version: int = 0
 
 
@@ -190,10 +190,7 @@ class ApiWorker:
             try:
                 job = self.api.request("GET", f"/api/mocap/{newest['id']}")
                 summary = job["result"]["summary"]
-                images = {
-                    name: self.api.get_bytes(job["result"]["files"][name])
-                    for name in ("traces.png", "displacement.png")
-                }
+                images = {name: self.api.get_bytes(job["result"]["files"][name]) for name in RESULT_DOWNLOADS}
             except (ApiError, KeyError, TypeError):
                 return  # try again at the next poll
         with self.lock:
@@ -235,6 +232,29 @@ def _fault_html(fault: dict, seen: str) -> str:
         f'<span style="font-weight: 400">at model time {(fault.get("t_ms") or 0.0) / 1000.0:.2f} s, seen {seen}. '
         "Every motor is stopped; press Reset, then Start.</span></div>"
     )
+
+
+#: The job's files the page shows or offers: the two figures, then the data behind them.
+RESULT_DOWNLOADS = {
+    "traces.png": "image/png",
+    "displacement.png": "image/png",
+    "tracks.csv": "text/csv",
+    "summary.json": "application/json",
+}
+
+
+def _downloads_html(files: dict[str, bytes], job_id: str) -> str:
+    """Links that save the job's tracks and summary (embedded: the page holds no token to fetch them)."""
+    links = []
+    for name in ("tracks.csv", "summary.json"):
+        if name in files:
+            encoded = base64.b64encode(files[name]).decode()
+            size = f"{len(files[name]) / 1024:.0f} KB"
+            links.append(
+                f'<a href="data:{RESULT_DOWNLOADS[name]};base64,{encoded}" download="{job_id}-{name}">{name}</a>'
+                f" ({size})"
+            )
+    return '<div class="cpgbot-downloads" style="padding: 0 0.75em">Download: ' + " · ".join(links) + "</div>"
 
 
 def _image_html(data: bytes, alt: str, mime: str = "image/png") -> str:
@@ -371,6 +391,7 @@ class Dashboard:
         with tabs.add_tab("Motion capture"):
             self.gui_upload = gui.add_html(upload_html(self.server_url, self._upload_pass()))
             self.gui_mocap = gui.add_markdown("No video analysed yet.")
+            self.gui_downloads = gui.add_html("")
             self.gui_traces = gui.add_html("")
             self.gui_displacement = gui.add_html("")
         self._mocap_version = 0
@@ -599,6 +620,7 @@ class Dashboard:
                 + "".join(f"⚠ {html.escape(w)}\n\n" for w in s.get("warnings", []))
                 + f"| direction | time (s) | speed (cm/min) |\n|---|---|---|\n{rows}"
             )
+            self.gui_downloads.content = _downloads_html(view.images, html.escape(view.job_id or "job"))
             self.gui_traces.content = _image_html(view.images["traces.png"], "marker traces")
             self.gui_displacement.content = _image_html(view.images["displacement.png"], "forward displacement")
         elif view.status == "failed":

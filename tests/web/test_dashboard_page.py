@@ -1,6 +1,7 @@
 """The dashboard in a real headless Chromium against a real ``cpgbot serve`` on loopback."""
 
 import base64
+import json
 import os
 import re
 import time
@@ -138,6 +139,11 @@ def test_uploading_a_520_mb_video_shows_its_true_speed(chromium, served, walk_vi
     assert speed == pytest.approx(truth, rel=0.05)
     assert page.locator('img[alt="marker traces"]').count() == 1
     assert page.locator('img[alt="forward displacement"]').count() == 1
+    with page.expect_download() as saved:  # the data behind the figures, from the page itself
+        page.get_by_role("link", name="summary.json").click()
+    summary = json.loads(open(saved.value.path()).read())
+    assert summary["speed_cm_per_min"] == pytest.approx(speed, abs=1e-3) and "cycle_speeds_cm_per_min" in summary
+    assert page.get_by_role("link", name="tracks.csv").count() == 1
     page.close()
 
 
