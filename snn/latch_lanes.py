@@ -108,22 +108,24 @@ def set_reset_conductance(gdata, lane, g_rst):
 SAVED_SIZE = 4 * N_CELLS
 
 
+@njit(cache=True, inline="always")
+def _save_cell(block, state_set, lane, cell, saved):
+    v, u, x, y = load_state(block, U(cell) * GROUP + state_set, lane)
+    saved[4 * cell], saved[4 * cell + 1], saved[4 * cell + 2], saved[4 * cell + 3] = v, u, x, y
+
+
 @njit(cache=True)
 def save_lane(block, lane, saved):
     """Copy the state of one lane's three cells into ``saved`` (SAVED_SIZE values, the block's dtype)."""
-    cur = _current(block)
     for cell in range(N_CELLS):
-        v, u, x, y = load_state(block, U(cell) * GROUP + cur, lane)
-        saved[4 * cell], saved[4 * cell + 1], saved[4 * cell + 2], saved[4 * cell + 3] = v, u, x, y
+        _save_cell(block, _current(block), lane, cell, saved)
 
 
 @njit(cache=True)
 def save_cell_before_step(block, lane, cell, saved):
     """Copy into ``saved`` one cell's state from before the last step (for a cell that spiked in that step after
     the moment being saved: its spike has not happened yet there)."""
-    before = SET1 if _current(block) == SET0 else SET0
-    v, u, x, y = load_state(block, U(cell) * GROUP + before, lane)
-    saved[4 * cell], saved[4 * cell + 1], saved[4 * cell + 2], saved[4 * cell + 3] = v, u, x, y
+    _save_cell(block, SET1 if _current(block) == SET0 else SET0, lane, cell, saved)
 
 
 @njit(cache=True)

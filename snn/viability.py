@@ -172,7 +172,7 @@ def _raise(tr):
 
 
 @njit(cache=True)
-def _next_trial(tr, t):
+def _next_trial(tr):
     # Back to the saved return, with the bracket's geometric middle, or, after the last trial, the reset test.
     if tr.trials < BISECTIONS:
         tr.g_rst = np.sqrt(max(tr.g_below, RAISE_FROM_NS / RAISE_FACTOR) * tr.g_above)
@@ -218,14 +218,14 @@ def track_spike(trackers, cell, t):
         else:
             tr.g_below = tr.g_rst  # a whole return and I did not fire
         tr.trials += 1
-        _next_trial(tr, t)
+        _next_trial(tr)
         return UNDECIDED
     if tr.phase == RAISING:
         if cell == INH:
             # I fired within this return: the self-reset point is between the last two values.
             tr.g_above = tr.g_rst
             tr.phase = BISECTING
-            _next_trial(tr, t)
+            _next_trial(tr)
             return UNDECIDED
         tr.t_e = t
         if cell == E1:
@@ -502,15 +502,11 @@ def classify_reference(
     """
     from snn.reference import reference_simulate
 
-    cells = None
+    cells = [CellType.from_row(label, row) for label, row in zip(latch().labels, params, strict=True)]
 
     def with_reset_conductance(g: float):
         # The module with both E -> I synapses at g nS (the cells stay as given).
-        nonlocal cells
-        base = latch(G_exc=G_exc, G_inh=G_inh, G_rst=g)
-        if cells is None:
-            cells = [CellType.from_row(label, row) for label, row in zip(base.labels, params, strict=True)]
-        return base.with_cells(cells)
+        return latch(G_exc=G_exc, G_inh=G_inh, G_rst=g).with_cells(cells)
 
     network = with_reset_conductance(G_rst)
     p = network.params
