@@ -96,13 +96,11 @@ class History:
     """The newest frames as columns of fixed-size ring buffers (one row per frame)."""
 
     n_cells: int
-    n_modules: int
     capacity: int = HISTORY_FRAMES
     count: int = 0
     t_s: np.ndarray = field(init=False)
     v: np.ndarray = field(init=False)
     spiked: np.ndarray = field(init=False)
-    active: np.ndarray = field(init=False)
     positions: np.ndarray = field(init=False)
     efforts: np.ndarray = field(init=False)
 
@@ -111,7 +109,6 @@ class History:
         self.t_s = np.zeros(c)
         self.v = np.zeros((c, self.n_cells), np.float32)
         self.spiked = np.zeros((c, self.n_cells), bool)
-        self.active = np.zeros((c, self.n_modules), bool)
         self.positions = np.zeros((c, 4), np.float32)
         self.efforts = np.zeros((c, 4), np.float32)
 
@@ -121,7 +118,6 @@ class History:
         self.v[k] = frame["v"][: self.n_cells]
         self.spiked[k] = False
         self.spiked[k, [s for s in frame["spikes"] if s < self.n_cells]] = True
-        self.active[k] = list(frame["modules"].values())[: self.n_modules]
         self.positions[k] = frame["positions"]
         self.efforts[k] = frame["efforts"]
         self.count += 1
@@ -134,7 +130,6 @@ class History:
             "t_s": self.t_s[rows],
             "v": self.v[rows],
             "spiked": self.spiked[rows],
-            "active": self.active[rows],
             "positions": self.positions[rows],
             "efforts": self.efforts[rows],
         }
@@ -149,7 +144,7 @@ class LiveState:
     def __init__(self, network: NetworkInfo) -> None:
         self.lock = threading.Lock()
         self.network = network
-        self.history = History(len(network.labels), len(network.modules))
+        self.history = History(len(network.labels))
         self.frame: dict | None = None
         self.frame_time = 0.0  # time.monotonic() of the newest frame
         self.frames_received = 0

@@ -29,11 +29,10 @@ from hardware.geometry import (
     feet_xy_cm,
     voxel_centres_cm,
 )
+from hardware.kinematics import FOOT_SWING_CM, contact, lift_and_bend
 
-#: Bend's travel of a front column per unit of (z2 - z4), and a foot's lift at full contact (cm).
-SWING_CM = 0.27
+#: A front foot's lift (cm) drawn at full contact (the bend's travel is the kinematics' FOOT_SWING_CM).
 LIFT_CM = 0.8
-LIFT_FULL = 0.5
 #: How far (cm) the robot's middle may get from the middle of the view before the floor and every page's
 #: camera move after it, by the same amount (the angle and zoom a user chose stay as they were).
 FOLLOW_CM = 15.0
@@ -68,10 +67,10 @@ def pose_from_markers(markers_cm) -> tuple[float, float, float]:
 
 def front_offsets_cm(z) -> tuple[np.ndarray, np.ndarray]:
     """Displacement (dx, dz) of the front-left and front-right columns for actuator extensions z."""
-    lift, bend = z[0] - z[2], z[1] - z[3]
-    contact = float(np.clip(lift / LIFT_FULL, -1.0, 1.0))
-    left = np.array([SWING_CM * bend, LIFT_CM * max(contact, 0.0)])
-    right = np.array([-SWING_CM * bend, LIFT_CM * max(-contact, 0.0)])
+    lift, bend = lift_and_bend(z)
+    planted = contact(lift)
+    left = np.array([FOOT_SWING_CM * bend, LIFT_CM * max(planted, 0.0)])
+    right = np.array([-FOOT_SWING_CM * bend, LIFT_CM * max(-planted, 0.0)])
     return left, right
 
 

@@ -22,7 +22,7 @@ def frame(t_ms, n_cells=6, modules=("A", "B"), spikes=(), active=(False, False),
 
 
 def test_history_keeps_the_newest_frames_in_order():
-    history = History(n_cells=6, n_modules=2, capacity=50)
+    history = History(n_cells=6, capacity=50)
     for k in range(120):
         history.append(frame(10.0 * k))
     rows = history.last(80)
@@ -31,7 +31,7 @@ def test_history_keeps_the_newest_frames_in_order():
 
 
 def test_spikes_show_as_peaks_in_the_voltage_trace():
-    history = History(n_cells=6, n_modules=2)
+    history = History(n_cells=6)
     for k in range(10):
         history.append(frame(10.0 * k, spikes=[1] if k == 4 else []))
     t, e1, e2, i = plots.voltage_data(history.last(10), [0, 1, 2])
@@ -44,7 +44,7 @@ MODULES = ["A", "B", "C", "D", "rA", "rB", "rC", "rD"]
 
 def _raster_history(n_frames, spikes_at):
     # 8 modules of 3 cells (E1, E2, I) and the stimulus neuron (cell 24); spikes_at(k) the cells of frame k.
-    history = History(n_cells=25, n_modules=8, capacity=n_frames)
+    history = History(n_cells=25, capacity=n_frames)
     for k in range(n_frames):
         history.append(frame(10.0 * k, 25, MODULES, spikes_at(k), (False,) * 8))
     cells = [[3 * j, 3 * j + 1] for j in range(8)]
@@ -183,7 +183,7 @@ def test_the_cells_no_module_plot_shows_can_be_chosen_and_start_with_the_stimulu
     assert chosen == ["aversive", "aversive_r", "ext1"]  # the neuron the button drives, and a muscle cell
     options = plots.chosen_cells_options(chosen)
     assert [series["label"] for series in options["series"][1:]] == chosen
-    history = History(n_cells=len(labels), n_modules=8)
+    history = History(n_cells=len(labels))
     for k in range(10):
         history.append(
             frame(10.0 * k, len(labels), MODULES, [labels.index("aversive")] if k == 5 else [], (False,) * 8)
