@@ -5,7 +5,7 @@ with each module's E1/E2/I parameters and conductances, builds one
 NeuronGroup of 3 m cells with the equations of ``brian2_peer.py`` and the
 synapses inside each module, starts every module with one E1 spike, runs
 ``set_ms`` at the modules' own G_rst, then ``after_ms`` with G_rst raised
-as cpgbot's reset test raises it: both E -> I conductances of a module (a
+as cpgbot's trials raise it, but from return to return: both E -> I conductances of a module (a
 variable of its I cell) multiplied by ``raise_factor`` at each E1 spike, up
 to ``cap_nS``, until its I fires, then held. It prints one JSON line: the
 best wall time of ``repeats`` such runs and every spike of the last (cell

@@ -3,19 +3,24 @@
     .venv/bin/python benchmarks/montecarlo.py [--modules 20000] [--brian2-modules 2000] [--agreement 2000]
 
 cpgbot: random 10 % variations (independent variant) on the batch
-classifier with both cores (numba threads), compile excluded, best of 3;
-the projected time for one million. Brian2 2.9 (its own venv, runtime mode, cython
-target): the same modules as one network of 3 m cells, the same equations,
-step and method, set at t = 0, run for 500 ms at their own G_rst, then
-800 ms with G_rst raised as cpgbot raises it, by 1.1 at every E1 spike
-until I fires, begun at 500 ms for all instead of at each module's
-convergence, best of 3 (about the simulated time cpgbot's test takes a
-module, about 1 s; the narrowing of the self-reset point, which needs a
-save and restore per module, is left out). Its spikes are classified by
-cpgbot's rules up to the raising and by the raising alone after it (the
-module silent at the end), so its agreement with cpgbot is a check of the
-equations, not of the whole rule. Both rates count the simulation and the
-classification. Agreement: the batch classifier against
+classifier with both cores (threads), compile excluded; the projected
+time for one million. Brian2 2.9 (its own venv, runtime mode, cython
+target): the same modules as one network of 3 m cells, the same
+equations, step and method, set at t = 0, run for 500 ms at their own
+G_rst, then 370 ms with G_rst raised by cpgbot's RAISE_FACTOR at every E1
+spike until I fires, begun at 500 ms for all instead of at each module's
+convergence. 870 ms is the simulated time cpgbot's classifier spends on a
+module on average, re-run trials and a range's part-empty tail included
+(counted in its lanes' steps on these modules, 2026-12-17): the same work
+on both sides. Brian2 cannot save and restore one module of a network, so
+its raising carries on from return to return and there is no narrowing of
+the self-reset point; a longer run (800 ms after the 500) gives the same
+agreement with cpgbot, 370 ms is the shortest that keeps it. Its spikes
+are classified by cpgbot's rules up to the raising and by the raising
+alone after it (the module silent at the end), so its agreement with
+cpgbot is a check of the equations, not of the whole rule. Both rates
+count the simulation and the classification; the two sides take turns,
+3 rounds, each keeping its best. Agreement: the batch classifier against
 the adaptive reference solver on ``--agreement`` variations. Last line JSON.
 """
 
@@ -54,8 +59,8 @@ from snn.viability import (  # noqa: E402
     track_spike,
 )
 
-SET_MS, AFTER_MS = 500.0, 800.0
-#: Both sides report their best of this many runs (the machine is shared and noisy).
+SET_MS, AFTER_MS = 500.0, 370.0
+#: Rounds of turns; each side reports its best (the machine is shared and noisy).
 REPEATS = 3
 
 
@@ -99,7 +104,7 @@ def brian2_outcomes(i: np.ndarray, t: np.ndarray, m: int, g_rst: np.ndarray) -> 
     return out
 
 
-def run_brian2(batch, m: int) -> tuple[float, np.ndarray]:
+def run_brian2(batch, m: int, repeats: int = 1) -> tuple[float, np.ndarray]:
     params = batch.params[:m].reshape(-1, len(PARAM_NAMES))
     colptr, rows, _ = latch().csc
     pre_one = np.repeat(np.arange(3), np.diff(colptr))  # each synapse's presynaptic cell, in csc order
@@ -112,7 +117,7 @@ def run_brian2(batch, m: int) -> tuple[float, np.ndarray]:
         "after_ms": AFTER_MS,
         "raise_factor": RAISE_FACTOR,
         "cap_nS": G_RST_CAP_NS,
-        "repeats": REPEATS,
+        "repeats": repeats,
         "pre": pre,
         "post": post,
         "g_nS": g,
@@ -142,29 +147,34 @@ def main() -> None:
     args = parser.parse_args()
     _, batch = draw("independent", 0.10, args.modules, seed=11)
     classify(draw("independent", 0.10, 8, seed=0)[1])  # compile (or load the cache) outside the timing
-    best = np.inf
+    m = min(args.brian2_modules, args.modules)
+    # The two sides take turns and each keeps its best: this VM's speed changes from one spell of seconds to
+    # the next, and one side measured in a fast spell and the other in a slow one would move the ratio.
+    best, brian2_wall = np.inf, np.inf
     for _ in range(REPEATS):
         t0 = time.perf_counter()
         outcomes, _ = classify(batch)
         best = min(best, time.perf_counter() - t0)
+        wall, b_outcomes = run_brian2(batch, m)
+        brian2_wall = min(brian2_wall, wall)
     cpgbot_rate = args.modules / best
     print(
         f"cpgbot: {cpgbot_rate:.0f} modules/s on both cores (dt {DT_MS} ms), {args.modules} modules, "
         f"{np.mean(outcomes != VIABLE):.2%} fail; one million in {1e6 / cpgbot_rate / 60:.1f} min"
     )
-    m = min(args.brian2_modules, args.modules)
-    wall, b_outcomes = run_brian2(batch, m)
-    brian2_rate = m / wall
+    brian2_rate = m / brian2_wall
     print(
-        f"Brian2: {brian2_rate:.0f} modules/s ({m} modules as one network of {3 * m} cells, {wall:.1f} s); "
+        f"Brian2: {brian2_rate:.0f} modules/s ({m} modules as one network of {3 * m} cells, {brian2_wall:.1f} s); "
         f"its classification agrees with cpgbot's on {np.mean(b_outcomes == outcomes[:m]):.1%}"
     )
-    _, check = draw("independent", 0.10, args.agreement, seed=12)
-    kernel, _ = classify(check)
-    with ProcessPoolExecutor(2) as pool:
-        reference = np.array(list(pool.map(_reference, check.params, chunksize=20)))
-    agreement = float(np.mean(kernel == reference))
-    print(f"agreement with the adaptive reference on {args.agreement} random 10 % variations: {agreement:.2%}")
+    agreement = None
+    if args.agreement > 0:
+        _, check = draw("independent", 0.10, args.agreement, seed=12)
+        kernel, _ = classify(check)
+        with ProcessPoolExecutor(2) as pool:
+            reference = np.array(list(pool.map(_reference, check.params, chunksize=20)))
+        agreement = float(np.mean(kernel == reference))
+        print(f"agreement with the adaptive reference on {args.agreement} random 10 % variations: {agreement:.2%}")
     print(f"ratio cpgbot / Brian2: {cpgbot_rate / brian2_rate:.1f}x")
     print(
         json.dumps(

@@ -196,20 +196,22 @@ def _step(block, gdata, dt, cur, nxt, events):
     # 1e-20 of float32's resolution at -60 mV, so no spike time can move. Double precision keeps every value
     # (tiny = 0), bit for bit advance's.
     tiny = real(2.0**-100) if block.itemsize == 4 else real(0.0)
-    crossings = 0
+    # Whether any cell crossed Vp, as a bool: an int64 count here (8 int64 lanes beside 8 float32 ones) kept
+    # the compiler from vectorizing the loop in single precision on AVX2, which took twice as long a step.
+    crossed = False
     for lane in range(NL):
         s, m, d = _midpoint(block, gdata, cur, lane, half)
         # The three cells written out: a loop here would keep the compiler from vectorizing over lanes.
         new = _flushed(substep(s[0], m[0], d[0], cell_of(block, U(0), lane), dt), tiny)
         store_state(block, nxt, lane, new)
-        crossings += 1 if new[0] >= block[OVP + lane] else 0
+        crossed |= new[0] >= block[OVP + lane]
         new = _flushed(substep(s[1], m[1], d[1], cell_of(block, GROUP, lane), dt), tiny)
         store_state(block, GROUP + nxt, lane, new)
-        crossings += 1 if new[0] >= block[GROUP + OVP + lane] else 0
+        crossed |= new[0] >= block[GROUP + OVP + lane]
         new = _flushed(substep(s[2], m[2], d[2], cell_of(block, GROUP + GROUP, lane), dt), tiny)
         store_state(block, GROUP + GROUP + nxt, lane, new)
-        crossings += 1 if new[0] >= block[GROUP + GROUP + OVP + lane] else 0
-    if crossings == 0:
+        crossed |= new[0] >= block[GROUP + GROUP + OVP + lane]
+    if not crossed:
         return 0
     count = 0
     for lane in range(NL):

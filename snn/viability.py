@@ -13,22 +13,27 @@ spiking limit cycle. The module is then viable when
 4. E1 and E2 stay synchronized, one E2 spike per E1 spike, and the returns
    converge (otherwise ``CHAOTIC``: a desynchronized or chaotic attractor),
 5. it is resettable by its own interneuron (otherwise ``NOT_RESETTABLE``).
-   Left on its limit cycle, G_rst (both E -> I synapses) is raised by
-   ``RAISE_FACTOR`` at every E1 return, from the module's own value up to
-   ``G_RST_CAP_NS``, until I fires within a return. The module's
-   self-reset point G* (the least G_rst at which I fires within one return
-   from that return's start) is then narrowed by ``BISECTIONS`` trials,
-   each one return from the same saved state. From that state, with G_rst
-   at ``RESET_MARGIN`` times the upper end of G*'s bracket and kept there,
-   I fires where the module's own activity drives it: that is the
-   module's reset. It has broken the cycle when E1 and E2 then fall silent
-   for ``QUIET_MS``; a spike of theirs within one period of the reset is
-   the rest of the return already under way, one later means the cycle
-   went on. A module whose I never fires up to the cap is not resettable
+   The state at a converged E1 return is saved: the limit cycle. Trials of
+   one return each, every one from that saved state, raise G_rst (both
+   E -> I synapses) by ``RAISE_FACTOR`` per trial, from the module's own
+   value up to ``G_RST_CAP_NS``, until I fires within the return. The
+   module's self-reset point G* (the least G_rst at which I fires within
+   one return of its limit cycle) is then narrowed by ``BISECTIONS`` more
+   trials from the same state. From it once more, with G_rst at
+   ``RESET_MARGIN`` times the upper end of G*'s bracket and kept there, I
+   fires where the module's own activity drives it: that is the module's
+   reset. It has broken the cycle when E1 and E2 then fall silent for
+   ``QUIET_MS``; a spike of theirs within one period of the reset is the
+   rest of the return already under way, one later means the cycle went
+   on. A module whose I never fires up to the cap is not resettable
    either.
 
 Until I fires, G_rst cannot change E1 and E2 (I is their only input from
-it), so raising it leaves the limit cycle as it was. The margin is there
+it), so every trial meets the same limit cycle, and the outcome does not
+depend on how the search steps (any RAISE_FACTOR and BISECTIONS with the
+same final bracket give the same outcomes). A raising that carried on from
+each raised return instead let I's own state drift with the raising, and
+its outcomes moved with the step (docs/robustness.md). The margin is there
 because just above G* the I spike grazes threshold: its time, and with it
 whether the reset breaks the cycle, would depend on how close to G* the
 search happened to land.
@@ -45,11 +50,12 @@ state is a record of named fields (``TRACKER``).
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numba
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from snn.cells import LTS, N_PARAMS, RS, CellType, ModelError, Param
 from snn.circuits import G_EXC, G_INH, G_RST, latch
@@ -88,14 +94,16 @@ SILENCE_MS = 300.0
 #: After the module's own reset (its first I spike): silent this long (ms) means the cycle is broken (E1 or
 #: E2 firing later than one period after the reset means it is not).
 QUIET_MS = 100.0
-#: While it is raised, G_rst is multiplied by this at each E1 return (one return per value) ...
-RAISE_FACTOR = 1.1
+#: While it is raised, G_rst is multiplied by this per trial (1.1^4: the self-reset point sits near twice a
+#: module's own G_rst, two trials up, where steps of 1.1 took eight) ...
+RAISE_FACTOR = 1.1**4
 #: ... starting from the module's own G_rst (or this, nS, when that is smaller) ...
 RAISE_FROM_NS = 1.0
-#: ... up to this (nS); a module whose I has not fired in one return there is not resettable.
+#: ... up to this (nS); a module whose I has not fired in a trial there is not resettable.
 G_RST_CAP_NS = 100.0
-#: Trials narrowing the self-reset point within one step of the raising (to RAISE_FACTOR ** (1 / 2 ** n)) ...
-BISECTIONS = 4
+#: Trials narrowing the self-reset point within one step of the raising (to RAISE_FACTOR ** (1 / 2 ** n): to
+#: 1.1^(1/16), 0.6 %, on the same grid of G_rst values as steps of 1.1 narrowed four times) ...
+BISECTIONS = 6
 #: ... and the reset test's G_rst, this times the narrowed point's upper end.
 RESET_MARGIN = 1.05
 MIN_PERIOD_MS = 5.0
@@ -161,14 +169,21 @@ def new_tracker(trackers, g_rst):
 
 @njit(cache=True)
 def _raise(tr):
-    # The next value of G_rst while it is raised, from the state saved now; False when it is already at the cap.
+    # The next trial's G_rst, raised from the last; False when the last was at the cap already.
     if tr.g_rst >= G_RST_CAP_NS:
         return False
     tr.g_below = tr.g_rst
     tr.g_rst = min(max(tr.g_rst * RAISE_FACTOR, RAISE_FROM_NS), G_RST_CAP_NS)
     tr.g_changed = True
-    tr.save_now = True
     return True
+
+
+@njit(cache=True)
+def _back_to_saved(tr):
+    # The next trial starts from the saved return: the caller restores it, time included.
+    tr.restore_now = True
+    tr.t_e = tr.t_saved
+    tr.t_e1 = tr.t_saved
 
 
 @njit(cache=True)
@@ -180,9 +195,7 @@ def _next_trial(tr):
         tr.phase = RESET_TEST
         tr.g_rst = tr.g_above * RESET_MARGIN
     tr.g_changed = True
-    tr.restore_now = True
-    tr.t_e = tr.t_saved
-    tr.t_e1 = tr.t_saved
+    _back_to_saved(tr)
 
 
 @njit(cache=True)
@@ -228,10 +241,10 @@ def track_spike(trackers, cell, t):
             _next_trial(tr)
             return UNDECIDED
         tr.t_e = t
-        if cell == E1:
-            tr.t_saved = t
+        if cell == E1:  # a whole return and I did not fire: the next trial, raised, from the same limit cycle
             if not _raise(tr):
                 return NOT_RESETTABLE  # a whole return at the cap and I never fired
+            _back_to_saved(tr)
         return UNDECIDED
     if cell == INH:
         return SELF_RESET
@@ -259,6 +272,7 @@ def track_spike(trackers, cell, t):
             return FAST
         tr.phase = RAISING
         tr.t_saved = t
+        tr.save_now = True  # the limit cycle at this E1 return: every trial and the reset start from it
         if not _raise(tr):
             return NOT_RESETTABLE  # its own G_rst is at the cap already, and I has not fired
         return UNDECIDED
@@ -417,14 +431,13 @@ def _classify_range(params_all, gdata_all, g_rst_all, dt, dtype, outcomes, perio
                 next_due = due[lane]
 
 
-@njit(parallel=True, cache=True)
-def classify_lanes_kernel(params, gdata, g_rst, dt, dtype, range_size, outcomes, periods):
-    """The batch classifier: ranges of ``range_size`` modules in parallel, each through lockstep lanes."""
-    m = params.shape[0]
-    n_ranges = (m + range_size - 1) // range_size
-    for b in prange(n_ranges):
-        lo, hi = b * range_size, min(m, (b + 1) * range_size)
-        _classify_range(params, gdata, g_rst, dt, dtype, outcomes, periods, lo, hi)
+@njit(nogil=True, cache=True)
+def classify_lanes_kernel(params, gdata, g_rst, dt, dtype, outcomes, periods):
+    """The batch classifier on one range of modules (all of the arrays given), through lockstep lanes.
+
+    Without the GIL: ``classify`` runs ranges on several threads at once.
+    """
+    _classify_range(params, gdata, g_rst, dt, dtype, outcomes, periods, 0, params.shape[0])
 
 
 @dataclass(frozen=True)
@@ -473,11 +486,27 @@ def classify(batch: ModuleBatch, dt_ms: float = DT_MS, single: bool = True) -> t
     outcomes = np.empty(len(batch), dtype=np.int64)
     periods = np.empty(len(batch))
     # A few ranges per thread balance the load; long ranges keep the lanes full (a range's tail runs part-empty).
-    range_size = int(np.clip(np.ceil(len(batch) / (4 * numba.get_num_threads())), 2 * LANES, 8192))
+    # The threads are Python's, each in the kernel without the GIL: the same kernel under numba's prange ran
+    # 1.6x slower a step (measured here, one thread either way).
+    threads = numba.get_num_threads()
+    range_size = int(np.clip(np.ceil(len(batch) / (4 * threads)), 2 * LANES, 8192))
     dtype = np.float32 if single else np.float64
     gdata = np.ascontiguousarray(batch.gdata())
     g_rst = np.ascontiguousarray(batch.G_rst, dtype=np.float64)
-    classify_lanes_kernel(params, gdata, g_rst, float(dt_ms), dtype, range_size, outcomes, periods)
+
+    def classify_range(lo: int) -> None:
+        hi = lo + range_size
+        classify_lanes_kernel(
+            params[lo:hi], gdata[lo:hi], g_rst[lo:hi], float(dt_ms), dtype, outcomes[lo:hi], periods[lo:hi]
+        )
+
+    starts = range(0, len(batch), range_size)
+    if threads == 1 or len(starts) == 1:
+        for lo in starts:
+            classify_range(lo)
+    else:
+        with ThreadPoolExecutor(min(threads, len(starts))) as pool:
+            list(pool.map(classify_range, starts))  # list(): a range's exception is raised here
     return outcomes, periods
 
 

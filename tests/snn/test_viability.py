@@ -83,7 +83,14 @@ def test_each_failure_is_named_alike_by_both_classifiers(batch, expected):
 
 @pytest.mark.parametrize(
     "excitatory, conductances",
-    [({"a": 0.05}, {}), ({"tau": 6.6}, {}), ({"Vt": -45.0}, {}), ({"d": 50.0}, {}), ({}, {"G_exc": 24.0})],
+    [
+        ({"a": 0.05}, {}),
+        ({"b": -4.6}, {}),
+        ({"tau": 6.6}, {}),
+        ({"Vt": -44.0}, {}),
+        ({"d": 56.0}, {}),
+        ({}, {"G_exc": 25.0}),
+    ],
 )
 def test_a_module_that_resets_itself_once_g_rst_is_raised_is_viable(excitatory, conductances):
     # One I spike forced at an E1 return did not silence these; G_rst raised until I fires where the module's
@@ -92,7 +99,8 @@ def test_a_module_that_resets_itself_once_g_rst_is_raised_is_viable(excitatory, 
 
 
 def _converged_then_raised(levels, period=40.0, g_rst=5.0):
-    # A tracker fed a cycle that repeats exactly (it converges), then ``levels`` returns with G_rst raised.
+    # A tracker fed a cycle that repeats exactly (it converges), then ``levels`` trials, each one return from the
+    # converged return with G_rst raised once more; returns the tracker and the time of that return.
     tr = new_trackers(np.array([g_rst]))
     t = 0.0
     for _ in range(STABLE_RETURNS + 1):  # the first return, then STABLE_RETURNS alike
@@ -101,13 +109,14 @@ def _converged_then_raised(levels, period=40.0, g_rst=5.0):
         t += period
         assert track_spike(tr, E1, t) == UNDECIDED
     for level in range(1, levels + 1):
-        assert tr[0]["phase"] == RAISING and tr[0]["g_changed"] and tr[0]["save_now"]  # saved at each return
+        # The limit cycle is saved once, at the converged return; every later trial goes back to it.
+        assert tr[0]["phase"] == RAISING and tr[0]["g_changed"]
+        assert (tr[0]["save_now"], tr[0]["restore_now"]) == ((True, False) if level == 1 else (False, True))
         assert tr[0]["g_rst"] == pytest.approx(g_rst * RAISE_FACTOR**level) and tr[0]["t_saved"] == t
-        tr[0]["g_changed"] = tr[0]["save_now"] = False
+        tr[0]["g_changed"] = tr[0]["save_now"] = tr[0]["restore_now"] = False
         if level < levels:
             track_spike(tr, E2, t + 10.0)
-            t += period
-            assert track_spike(tr, E1, t) == UNDECIDED
+            assert track_spike(tr, E1, t + period) == UNDECIDED  # a whole return, and I did not fire
     return tr, t
 
 

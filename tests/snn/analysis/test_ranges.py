@@ -46,26 +46,28 @@ def test_ranges_table_has_every_parameter_with_a_reason_per_bound(table):
 
 @pytest.mark.slow
 def test_at_every_bound_both_classifiers_find_it_viable_and_just_past_it_failing_as_its_reason_says():
-    cases = []  # (parameter, value, expected outcome)
+    kernel_cases, reference_cases = [], []  # (parameter, value, expected outcome)
     for name in PARAMETERS:
         for direction in (-1, +1):
             bound = search_bound(name, direction)
             if bound.reason in (DOMAIN_EDGE, NOT_REACHED):
                 continue
-            cases += [(name, bound.last_viable, "viable"), (name, bound.first_failing, bound.reason)]
-    modules, kernel = [], []
-    for name, value, _ in cases:
-        found, built = _both(name, [value])
-        kernel += found
-        modules += built
+            kernel_cases += [(name, bound.last_viable, "viable"), (name, bound.first_failing, bound.reason)]
+            # The two points of a bound lie 0.05 % apart, astride the kernel's transition; the adaptive solver's
+            # own transition may sit a step's error away (about 0.1 %): it is asked 0.5 % of the value either side.
+            middle, away = (bound.last_viable + bound.first_failing) / 2, 0.005 * abs(bound.last_viable)
+            outward = np.sign(bound.first_failing - bound.last_viable)
+            reference_cases += [
+                (name, middle - outward * away, "viable"),
+                (name, middle + outward * away, bound.reason),
+            ]
+    kernel = [_both(name, [value])[0][0] for name, value, _ in kernel_cases]
     with ProcessPoolExecutor(2) as pool:
-        reference = list(pool.map(_reference, modules))
-    expected = [c[2] for c in cases]
-    assert len(cases) >= 20
+        reference = list(pool.map(_reference, [_both(name, [value])[1][0] for name, value, _ in reference_cases]))
+    expected = [c[2] for c in kernel_cases]
+    assert len(kernel_cases) >= 20
     assert kernel == expected  # the search's own classifier
-    # The two points of a bound lie 0.05 % apart, astride the kernel's transition; the adaptive solver's own
-    # transition may sit a step's error away from it (about 0.1 %), so it may name a few the other way.
-    assert np.mean(np.array(reference) == np.array(expected)) >= 0.85, [
-        (c, r) for c, r in zip(cases, reference, strict=True) if c[2] != r
+    assert reference == [c[2] for c in reference_cases], [
+        (c, r) for c, r in zip(reference_cases, reference, strict=True) if c[2] != r
     ]
     assert set(expected) >= {"viable", "no_cycle", "self_reset", "not_resettable"}
