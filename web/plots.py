@@ -203,13 +203,20 @@ def lateness_data(samples: np.ndarray) -> tuple[np.ndarray, ...]:
 
 
 SPEED_WINDOW_S = 120.0
+SPEED_COLOR = "#1971c2"
 
 
 def speed_options() -> dict:
     """The live camera's forward speed (cm/min) over the last two minutes of wall time."""
-    series = ({"label": "wall time - now (s)"}, {"label": "forward speed", "stroke": "#1971c2", "width": 1.5})
+    # Marks, not a line: the speed is unknown (NaN) while the markers are lost, and uPlot would draw a line
+    # straight across the gap (viser's typed arrays have no null), showing a speed nobody measured.
+    speed = {
+        "label": "forward speed",
+        "stroke": "rgba(0,0,0,0)",
+        "points": {"show": True, "size": 3.0, "width": 0.5, "fill": SPEED_COLOR, "stroke": SPEED_COLOR},
+    }
     return {
-        "series": series,
+        "series": ({"label": "wall time - now (s)"}, speed),
         "scales": x_scale(SPEED_WINDOW_S),
         "legend": LEGEND,
         "axes": axes("cm/min", 50, "s before now (wall clock)"),

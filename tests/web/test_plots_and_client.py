@@ -93,6 +93,16 @@ def test_lateness_is_plotted_on_a_log_scale_that_keeps_p50_visible_under_a_large
     assert all("label" in axis for axis in options["axes"])
 
 
+def test_the_speed_plot_leaves_a_gap_where_the_camera_lost_the_markers():
+    # uPlot draws a line across NaN (viser's typed arrays carry no null): a line through the two lost seconds
+    # showed a speed nobody measured. The speed is drawn as marks, so the gap stays empty.
+    samples = np.array([[0.0, 3.1], [0.5, 3.2], [1.0, np.nan], [1.5, np.nan], [2.0, 2.9]])
+    _, speed = plots.speed_data(samples)
+    assert np.isnan(speed[2:4]).all() and speed[4] == 2.9
+    series = plots.speed_options()["series"][1]
+    assert series["stroke"] == "rgba(0,0,0,0)" and series["points"]["show"]
+
+
 def test_scene_geometry_follows_the_actuators():
     left, right = front_offsets_cm(np.array([1.0, 1.0, 0.0, 0.0]))  # left foot lifted, body bent to the left
     assert left[0] > 0 and left[1] > 0 and right[0] < 0 and right[1] == 0
