@@ -25,5 +25,4 @@ class Command(StrEnum):
     RESET = "reset"
     STATUS = "status"
     RESET_STATS = "reset_stats"
-    EVENTS = "events"
     CLOSE = "close"
