@@ -102,24 +102,30 @@ def module_color(module: str, index: int) -> str:
     return palette[index % len(palette)]
 
 
+def marks_series(label: str, color: str, size: float) -> dict:
+    """A uPlot series drawn as marks of ``size`` px, no line between them."""
+    # uPlot joins a series' points across NaN (viser sends typed arrays, which have no null): a line would cross
+    # every gap in the data.
+    return {
+        "label": label,
+        "stroke": "rgba(0,0,0,0)",
+        "points": {"show": True, "size": size, "width": 0.5, "fill": color, "stroke": color},
+    }
+
+
 def activity_options(modules: list[str]) -> dict:
     """A spike raster: one row per module (named on the axis, the first at the top), stimuli above them."""
     n = len(modules)
     forward = [m for m in modules if not m.startswith("r")]
     reverse = [m for m in modules if m.startswith("r")]
     colors = {m: module_color(m, group.index(m)) for group in (forward, reverse) for m in group}
-    colors["stimulus"] = STIMULUS_COLOR
 
-    def marks(label: str, size: float) -> dict:
-        # Marks only: uPlot joins a series' points across NaN (viser sends typed arrays, which have no null), so
-        # a line would run between a module's bursts; the axis names the rows, so the legend is left out.
-        return {
-            "label": label,
-            "stroke": "rgba(0,0,0,0)",
-            "points": {"show": True, "size": size, "width": 0.5, "fill": colors[label], "stroke": colors[label]},
-        }
-
-    series = [{"label": "t - now (s)"}, *(marks(m, 5.0) for m in modules), marks("stimulus", 10.0)]
+    # Marks: a line would run between a module's bursts; the axis names the rows, so the legend is left out.
+    series = [
+        {"label": "t - now (s)"},
+        *(marks_series(m, colors[m], 5.0) for m in modules),
+        marks_series("stimulus", STIMULUS_COLOR, 10.0),
+    ]
     rows = tuple(float(k) for k in range(n + 1))
     names = tuple(reversed(modules)) + ("stimulus",)
     x_axis, y_axis = axes("", 72)
@@ -208,15 +214,10 @@ SPEED_COLOR = "#1971c2"
 
 def speed_options() -> dict:
     """The live camera's forward speed (cm/min) over the last two minutes of wall time."""
-    # Marks, not a line: the speed is unknown (NaN) while the markers are lost, and uPlot would draw a line
-    # straight across the gap (viser's typed arrays have no null), showing a speed nobody measured.
-    speed = {
-        "label": "forward speed",
-        "stroke": "rgba(0,0,0,0)",
-        "points": {"show": True, "size": 3.0, "width": 0.5, "fill": SPEED_COLOR, "stroke": SPEED_COLOR},
-    }
+    # Marks: the speed is unknown (NaN) while the markers are lost, and a line across that gap would show a speed
+    # nobody measured.
     return {
-        "series": ({"label": "wall time - now (s)"}, speed),
+        "series": ({"label": "wall time - now (s)"}, marks_series("forward speed", SPEED_COLOR, 3.0)),
         "scales": x_scale(SPEED_WINDOW_S),
         "legend": LEGEND,
         "axes": axes("cm/min", 50, "s before now (wall clock)"),
