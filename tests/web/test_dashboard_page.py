@@ -162,12 +162,13 @@ def test_pages_survive_the_server_going_away_and_coming_back(chromium, tmp_path)
         pages = [open_dashboard(chromium, f"http://127.0.0.1:{dash_port}") for _ in range(2)]
         first.stop()
         for page in pages:
-            page.get_by_text("Server unreachable").wait_for(timeout=15_000)
+            page.get_by_text("Server unreachable").wait_for(timeout=30_000)
         second = Server(tmp_path, port=api_port)
         try:
             for page in pages:
-                page.get_by_text("Connected to").wait_for(timeout=30_000)
-                page.wait_for_function("() => /frames\\/s/.test(document.body.innerText)", timeout=10_000)
+                # Frames flow again, not only the socket: the banner counts them. One wait (30 s: two pages of
+                # software WebGL on 2 cores answer the test's polls seconds late).
+                page.get_by_text(re.compile(r"Connected to .* [1-9]\d* frames/s")).wait_for(timeout=30_000)
                 assert "Server unreachable" not in page.inner_text("body")
         finally:
             second.stop()
