@@ -28,9 +28,14 @@ $(CHROMIUM):
 	@if [ "$$(id -u)" = 0 ]; then apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium; \
 	else sudo apt-get update -qq && sudo DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium; fi
 
+# The computing tests (models, mocap, offline CLI, offline closed loop) run on two workers; then, one at a time,
+# those that start a real-time server or a browser, whose timing a busy neighbour would disturb.
+COMPUTE_TESTS := tests/snn tests/mocap tests/server/cli tests/server/loop/test_closed_loop.py
+
 test: $(VENV)/.installed-test $(CHROMIUM)
 	$(BIN)/ruff check .
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n 2 --dist loadfile $(COMPUTE_TESTS)
+	$(BIN)/python -m pytest $(addprefix --ignore=,$(COMPUTE_TESTS))
 
 # The edit loop: everything but the slow real-time and browser tests (under two minutes on 2 cores).
 test-fast: $(VENV)/.installed-test

@@ -1,10 +1,13 @@
 """An independent adaptive reference solver, used only to validate the kernels.
 
 scipy's ``solve_ivp`` (DOP853, tight tolerances) integrates the equations of
-docs/model.md §1 written afresh with dense numpy algebra; each spike is located
-exactly as an event ``v_i = Vp_i``, the reset is applied there and
-integration restarts. Pulse edges are integration boundaries, so piecewise
-constant currents are exact. Slow by design.
+docs/model.md §1 written afresh with dense algebra (a loop over the whole
+matrix ``G``, none of the kernels' sparse layouts or shared step functions);
+each spike is located exactly as an event ``v_i = Vp_i``, the reset is
+applied there and integration restarts. Pulse edges are integration
+boundaries, so piecewise constant currents are exact. Slow by design; the
+right-hand side is compiled because DOP853 asks for it 12 times a step and
+numpy's call overhead on a three-cell module was half the reference's time.
 """
 
 from __future__ import annotations
@@ -13,11 +16,36 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from scipy.integrate import solve_ivp
 
 from snn.cells import PARAM_NAMES, Param
 from snn.network import Network
 from snn.simulator import Pulse, check_duration, resting_state
+
+#: Rows of the parameter table the right-hand side reads.
+_K, _VR, _VT, _CAP, _A, _B, _TAU, _VN = range(8)
+_COLUMNS = ("k", "Vr", "Vt", "C", "a", "b", "tau", "Vn")
+
+
+@njit(cache=True)
+def _rhs(s, i_ext, G, p):
+    """d(v, u, x, y)/dt (mV/ms, pA/ms, 1/ms, 1/ms) of all cells; ``p`` (8, n) holds the rows ``_COLUMNS``."""
+    n = G.shape[0]
+    out = np.empty(4 * n)
+    for i in range(n):
+        g_x = 0.0
+        g_x_vn = 0.0
+        for j in range(n):
+            g_x += G[i, j] * s[2 * n + j]
+            g_x_vn += G[i, j] * s[2 * n + j] * p[_VN, j]
+        v, u, x, y = s[i], s[n + i], s[2 * n + i], s[3 * n + i]
+        i_syn = g_x_vn - v * g_x
+        out[i] = (p[_K, i] * (v - p[_VR, i]) * (v - p[_VT, i]) - u + i_syn + i_ext[i]) / p[_CAP, i]
+        out[n + i] = p[_A, i] * (p[_B, i] * (v - p[_VR, i]) - u)
+        out[2 * n + i] = y / p[_TAU, i]
+        out[3 * n + i] = -(2.0 * y + x) / p[_TAU, i]
+    return out
 
 
 @dataclass(frozen=True)
@@ -46,7 +74,7 @@ def reference_simulate(
     duration_ms = check_duration(duration_ms)
     n = network.n_cells
     p = {name: network.params[:, Param.of(name)].copy() for name in PARAM_NAMES}
-    G = np.asarray(network.G)
+    G = np.ascontiguousarray(network.G, dtype=float)
     bias = np.zeros(n) if bias_pA is None else np.asarray(bias_pA, dtype=float)
     spiking = np.isfinite(p["Vp"])
     peak = np.where(spiking, p["Vp"], 0.0)
@@ -61,12 +89,10 @@ def reference_simulate(
         np.add.at(i_ext, cells[on], amps[on])
         return i_ext
 
+    table = np.array([p[name] for name in _COLUMNS])
+
     def rhs(_t, s, i_ext):
-        v, u, x, y = s[:n], s[n : 2 * n], s[2 * n : 3 * n], s[3 * n :]
-        i_syn = G @ (x * p["Vn"]) - v * (G @ x)
-        dv = (p["k"] * (v - p["Vr"]) * (v - p["Vt"]) - u + i_syn + i_ext) / p["C"]
-        du = p["a"] * (p["b"] * (v - p["Vr"]) - u)
-        return np.concatenate([dv, du, y / p["tau"], -(2 * y + x) / p["tau"]])
+        return _rhs(s, i_ext, G, table)
 
     def spike_event(_t, s, _i_ext):
         return np.max(s[:n][spiking] - peak[spiking]) if spiking.any() else -1.0
