@@ -42,6 +42,7 @@ FRESH_FRAME_S = 0.5
 LATENESS_POINTS = 240
 CAMERA_POINTS = 240  # two minutes of the camera's speed at the status poll's rate
 CAMERA_JPEG_S = 0.5  # how often the page's camera image is renewed
+EVENTS_SHOWN = 20  # the newest events in the Events tab
 
 
 class DashboardError(Exception):
@@ -85,6 +86,10 @@ class ApiWorker:
         self.camera_speed: deque[tuple[float, float]] = deque(maxlen=CAMERA_POINTS)
         self.camera_jpeg: bytes | None = None
         self._camera_jpeg_at = 0.0
+        #: The server's events (operator actions, faults), newest last; polled, since frames stop with the robot.
+        self.events: deque[dict] = deque(maxlen=EVENTS_SHOWN)
+        self._events_after = 0
+        self._sim_time_ms = -1.0
         self._t0 = time.monotonic()
         self._thread = StoppableThread(self._run, "cpgbot-api-worker")
         self.start, self.stop = self._thread.start, self._thread.stop
@@ -148,6 +153,17 @@ class ApiWorker:
             with self.lock:
                 self.status = None  # the stream's banner says the server is gone
             return
+        if status.get("sim_time_ms", 0.0) < self._sim_time_ms:
+            self._events_after = 0  # the server restarted: its events are numbered from 1 again
+            with self.lock:
+                self.events.clear()
+        self._sim_time_ms = status.get("sim_time_ms", 0.0)
+        try:
+            events = self.api.request("GET", "/api/events", params={"after": self._events_after})["events"]
+        except (ApiError, KeyError, TypeError):
+            events = []
+        if events:
+            self._events_after = events[-1]["id"]
         loop = status.get("loop", {})
         camera = status.get("camera")
         jpeg = None
@@ -160,6 +176,7 @@ class ApiWorker:
         with self.lock:
             self.status = status
             self.camera = camera
+            self.events.extend(events)
             if camera is not None:
                 speed = camera.get("speed_cm_per_min")
                 self.camera_speed.append((now - self._t0, np.nan if speed is None else speed))
@@ -260,6 +277,24 @@ def _downloads_html(files: dict[str, bytes], job_id: str) -> str:
 def _image_html(data: bytes, alt: str, mime: str = "image/png") -> str:
     encoded = base64.b64encode(data).decode()
     return f'<img alt="{alt}" src="data:{mime};base64,{encoded}" style="width: 100%; display: block">'
+
+
+def event_line(event: dict) -> str:
+    """One event in words (markdown): wall clock, model time, what happened."""
+    when = time.strftime("%H:%M:%S", time.localtime(event["unix_s"])) if event.get("unix_s") else "?"
+    kind = event.get("kind", "?")
+    if kind == "k_p":
+        what = f"k_p set to {event.get('k_p_pA', 0):g} pA"
+    elif kind == "pwm_limit":
+        what = f"PWM limit set to {event.get('pwm_limit', 0):g}"
+    elif kind == "stimulus":
+        what = "aversive stimulus"
+    elif kind == "fault":
+        fault = event.get("fault") or {}
+        what = f"**FAULT** ({fault.get('kind', '?')}): {fault.get('message', '')}"
+    else:
+        what = kind  # start, stop, reset
+    return f"{when} · t = {event.get('t_ms', 0.0) / 1000:.1f} s · {html.escape(what, quote=False)}"
 
 
 def _camera_line(camera: dict) -> str:
@@ -388,6 +423,8 @@ class Dashboard:
             options = plots.lateness_options()
             self.lateness_plot = gui.add_uplot(_placeholder(options), **options, title="Loop lateness", height=180)
             self.gui_loop = gui.add_markdown("")
+        with tabs.add_tab("Events"):
+            self.gui_events = gui.add_markdown("No events yet.")
         with tabs.add_tab("Motion capture"):
             self.gui_upload = gui.add_html(upload_html(self.server_url, self._upload_pass()))
             self.gui_mocap = gui.add_markdown("No video analysed yet.")
@@ -547,6 +584,7 @@ class Dashboard:
             errors = [text for t, text in worker.errors if time.time() - t < ERROR_SHOWN_S]
             lateness = np.array(worker.lateness) if len(worker.lateness) > 1 else None
             mocap = worker.mocap
+            events = list(worker.events)
             camera, jpeg = worker.camera, worker.camera_jpeg
             speeds = np.array(worker.camera_speed) if len(worker.camera_speed) > 1 else None
         if connected and (fresh or status is not None):
@@ -575,6 +613,10 @@ class Dashboard:
                 f"p99 {loop['lateness_p99_us']:.1f} µs, max {loop['lateness_max_us']:.0f} µs · "
                 f"overruns {loop['overruns']} · {loop.get('scheduling', '')}"
             )
+        if events:
+            text = "\n\n".join(event_line(event) for event in reversed(events))
+            if text != self.gui_events.content:
+                self.gui_events.content = text
         if lateness is not None:
             self.lateness_plot.data = plots.lateness_data(lateness)
         if mocap.version != self._mocap_version:

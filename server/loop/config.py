@@ -12,6 +12,8 @@ from hardware.limits import DT_DEFAULT_MS, PWM_LIMIT_DEFAULT, WATCHDOG_MS, check
 #: How long (µs) before a deadline a loop with a CPU of its own stops sleeping and spins: wake-ups within a
 #: few µs for 30 % of that CPU.
 SPIN_US = 150.0
+#: Events (the operator's actions, faults) kept in memory for the API and the stream; the recorder keeps them all.
+EVENTS_KEPT = 1000
 
 
 def default_spin_us(loop_cpu: int | None) -> float:

@@ -52,6 +52,10 @@ class RuntimeHandle(Protocol):
         """Start a new window of lateness statistics."""
         ...
 
+    def events_since(self, after: int = 0) -> list[dict]:
+        """Events (``id``, ``kind``, ``t_ms``, ``unix_s``, details) numbered above ``after``, oldest first."""
+        ...
+
     def subscribe(self, maxlen: int = 64) -> Subscription:
         """Frames from now on, the oldest dropped past ``maxlen``."""
         ...

@@ -19,13 +19,14 @@ import signal
 import sys
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass
 from functools import cached_property
 from multiprocessing import shared_memory
 
 import numpy as np
 
-from server.loop.config import LoopConfig
+from server.loop.config import EVENTS_KEPT, LoopConfig
 from server.loop.publisher import Frame, Publisher, Subscription
 from server.loop.scheduling import exit_with_parent, keep_off_cpu, protect_from_oom, realtime_priority
 from server.loop.states import Command, LoopState
@@ -199,6 +200,7 @@ def _child_main(config_json: str, conn, ring_name: str, parent_pid: int) -> None
         Command.PWM_LIMIT: runtime.set_pwm_limit,
         Command.PAUSE: runtime.inject_pause,
         Command.RESET_STATS: runtime.reset_stats,
+        Command.EVENTS: runtime.events_since,
     }
     try:
         while True:
@@ -237,6 +239,11 @@ class LoopProcess:
         self._closing = False
         self._death: dict | None = None
         self._last_status: dict | None = None
+        # The child's events, renumbered here: a new child (after a reset) numbers its own from 1 again.
+        self._events: deque[dict] = deque(maxlen=EVENTS_KEPT)
+        self._event_ids = itertools.count(1)
+        self._events_lock = threading.Lock()
+        self._child_events_seen = 0
         self._spawn(config.autostart)
         keep_off_cpu(config.loop_cpu)  # the web server's threads stay off the loop's core
         self.publisher = Publisher()
@@ -244,6 +251,8 @@ class LoopProcess:
         self._polling = True
         self._poller = threading.Thread(target=self._poll, name="cpgbot-frames", daemon=True)
         self._poller.start()
+        self._event_poller = threading.Thread(target=self._poll_events, name="cpgbot-events", daemon=True)
+        self._event_poller.start()
 
     def _spawn(self, autostart: bool) -> None:
         """A new loop process, ready (the gait started if ``autostart``), and its supervisor."""
@@ -263,6 +272,7 @@ class LoopProcess:
             self._force_off()
             raise RuntimeError(f"the loop process did not start (exit code {self._proc.exitcode}); see its log")
         self._death = None
+        self._child_events_seen = 0
         threading.Thread(target=self._supervise, args=(self._proc,), name="cpgbot-supervisor", daemon=True).start()
 
     def _supervise(self, proc) -> None:
@@ -278,6 +288,7 @@ class LoopProcess:
         if problems:
             message += "; could not force off: " + "; ".join(problems)
         self._death = self._died(message)
+        self._note_event({"kind": "fault", "t_ms": self._death["t_ms"], "unix_s": time.time(), "fault": self._death})
         print(f"cpgbot: {message}", file=sys.stderr, flush=True)
 
     def _died(self, message: str) -> dict:
@@ -334,6 +345,30 @@ class LoopProcess:
             for frame in frames:
                 self.publisher.offer(frame)
             time.sleep(0.004)
+
+    def _poll_events(self) -> None:
+        # Four times a second one request for the child's new events, however many clients read them here.
+        while self._polling:
+            time.sleep(0.25)
+            if self._dead():
+                continue
+            try:
+                new = self._call(Command.EVENTS, self._child_events_seen, timeout=2.0)
+            except RuntimeError:
+                continue  # dead or stalled: the supervisor and the status say so
+            for event in new:
+                self._child_events_seen = max(self._child_events_seen, event["id"])
+                self._note_event(event)
+
+    def _note_event(self, event: dict) -> None:
+        with self._events_lock:
+            self._events.append({**event, "id": next(self._event_ids)})
+
+    def events_since(self, after: int = 0) -> list[dict]:
+        with self._events_lock:
+            if not self._events or self._events[-1]["id"] <= after:
+                return []
+            return [event for event in self._events if event["id"] > after]
 
     def _dead(self) -> bool:
         return self._death is not None
@@ -409,4 +444,5 @@ class LoopProcess:
         if self._proc.exitcode not in (0, 1):
             self._force_off()  # it did not end through its own stop
         self._poller.join(timeout=1)
+        self._event_poller.join(timeout=3)
         self._ring.close(unlink=True)

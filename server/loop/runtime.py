@@ -18,6 +18,7 @@ possible in the caller's thread (offline simulation).
 from __future__ import annotations
 
 import contextlib
+import itertools
 import signal
 import threading
 import time
@@ -29,7 +30,7 @@ from hardware.limits import check_io_every, check_k_p, check_pwm_limit
 from hardware.robot import Fault, Robot, RobotFault
 from hardware.safety import SafetyFault, SafetyLimits, SafetyMonitor
 from hardware.simulated import SimulatedRobot
-from server.loop.config import SPIN_US
+from server.loop.config import EVENTS_KEPT, SPIN_US
 from server.loop.lateness import LatenessStats
 from server.loop.publisher import Frame, Publisher, Subscription
 from server.loop.recorder import Recorder
@@ -41,8 +42,6 @@ from snn.cpg import CpgController
 FRAME_EVERY_MS = 10.0
 #: How long (s) a stimulus waits for the loop to take it, to say at which step it did.
 STIMULUS_WAIT_S = 0.5
-#: Events kept in memory for the status (the recorder keeps them all).
-EVENTS_KEPT = 1000
 
 
 class Runtime:
@@ -92,6 +91,7 @@ class Runtime:
         self.state = LoopState.STOPPED
         self.fault: Fault | None = None
         self.events: deque[dict] = deque(maxlen=EVENTS_KEPT)
+        self._event_ids = itertools.count(1)
         self._simulated = isinstance(self.robot, SimulatedRobot)
         self._frame_every = max(1, round(frame_every_ms / self.period_ms))
         self._commands: deque[tuple[Command, object]] = deque()
@@ -378,10 +378,17 @@ class Runtime:
             self.row_buffer.flush()
 
     def _event(self, kind: str, **details) -> None:
-        event = {"kind": kind, "t_ms": self.cpg.t_ms, **details}
+        event = {"id": next(self._event_ids), "kind": kind, "t_ms": self.cpg.t_ms, "unix_s": time.time(), **details}
         self.events.append(event)
         if self.recorder is not None:
             self.recorder.event(kind, self.cpg.t_ms, **details)
+
+    def events_since(self, after: int = 0) -> list[dict]:
+        """The operator's actions and the faults numbered above ``after`` (of the last EVENTS_KEPT), oldest first."""
+        events = self.events
+        if not events or events[-1]["id"] <= after:
+            return []  # the usual answer to a stream asking every frame, without a pass over the deque
+        return [event for event in list(events) if event["id"] > after]
 
     def close(self) -> None:
         """Stop the motors and the loop, close the recorder and the robot."""

@@ -25,4 +25,5 @@ class Command(StrEnum):
     RESET = "reset"
     STATUS = "status"
     RESET_STATS = "reset_stats"
+    EVENTS = "events"
     CLOSE = "close"

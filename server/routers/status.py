@@ -1,11 +1,12 @@
-"""Read-only state: the runtime's status and the network's description."""
+"""Read-only state: the runtime's status, the network's description and the event log."""
 
 from __future__ import annotations
 
 import threading
 import time
+from typing import Annotated
 
-from fastapi import APIRouter, HTTPException, Request
+from fastapi import APIRouter, HTTPException, Query, Request
 
 from server.deps import ReadAuthorized, RuntimeDep
 from server.routers.camera import camera_state
@@ -38,3 +39,9 @@ def status(runtime: RuntimeDep, request: Request) -> dict:
 def network(runtime: RuntimeDep) -> dict:
     """Cell labels, types, modules and the conductance matrix G (sparse, nS)."""
     return runtime.network.describe()
+
+
+@router.get("/events")
+def events(runtime: RuntimeDep, after: Annotated[int, Query(ge=0)] = 0) -> dict:
+    """The operator's actions and the faults (the last 1000), oldest first: those numbered above ``after``."""
+    return {"events": runtime.events_since(after)}

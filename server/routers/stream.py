@@ -30,9 +30,11 @@ SCHEMA_VERSION = 1
 MIN_RATE_HZ, MAX_RATE_HZ, DEFAULT_RATE_HZ = 10.0, 100.0, 50.0
 
 
-def frame_message(frame: Frame, spikes: list[int], modules: tuple[str, ...], camera: dict | None = None) -> str:
+def frame_message(
+    frame: Frame, spikes: list[int], modules: tuple[str, ...], camera: dict | None = None, events: list | None = None
+) -> str:
     """The JSON text of one frame (``spikes``: cells that spiked since the client's previous frame; ``camera``:
-    the live camera's tracking, None without one)."""
+    the live camera's tracking, None without one; ``events``: the events since the client's previous frame)."""
     return json.dumps(
         {
             "type": "frame",
@@ -50,6 +52,7 @@ def frame_message(frame: Frame, spikes: list[int], modules: tuple[str, ...], cam
             "x_cm": None if frame.x_cm is None else round(frame.x_cm, 4),
             "markers_cm": None if frame.markers_cm is None else np.round(frame.markers_cm, 4).tolist(),
             "camera": camera,
+            "events": events or [],
         },
         separators=(",", ":"),
     )
@@ -195,6 +198,7 @@ async def _send_frames(websocket: WebSocket, rate: float, sending: asyncio.Lock)
     loop = asyncio.get_running_loop()
     next_time = loop.time()
     spikes: set[int] = set()
+    seen = max((event["id"] for event in runtime.events_since(0)), default=0)  # a new client: from now on
     try:
         while True:
             next_time += period
@@ -205,7 +209,10 @@ async def _send_frames(websocket: WebSocket, rate: float, sending: asyncio.Lock)
                 spikes.update(latest.spikes)
             if latest is None:
                 continue
-            text = frame_message(latest, sorted(spikes), modules, frame_part(camera_state(websocket.app)))
+            events = runtime.events_since(seen)
+            seen = events[-1]["id"] if events else seen
+            camera = frame_part(camera_state(websocket.app))
+            text = frame_message(latest, sorted(spikes), modules, camera, events)
             spikes.clear()
             async with sending:
                 await asyncio.wait_for(websocket.send_text(text), timeout)

@@ -56,6 +56,9 @@ class StandInLoop:
     def start(self) -> None:
         self.state = "running"
 
+    def events_since(self, after: int = 0) -> list[dict]:
+        return []
+
     def close(self) -> None:
         pass
 

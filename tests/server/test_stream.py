@@ -131,3 +131,27 @@ def test_bad_commands_on_the_websocket_get_a_clear_error_and_the_stream_goes_on(
     assert reply["type"] == "error" and reply["status"] == status and needle in reply["detail"], reply
     assert frame is not None
     assert httpx.get(f"{server.url}/api/status").json()["state"] == "running"
+
+
+def test_operator_actions_are_events_in_the_api_and_in_the_stream(server):
+    # k_p and PWM changes and stimuli used to reach only events.jsonl: a second page or a script saw none.
+    url = server.url.replace("http", "ws") + "/ws/state?rate_hz=100"
+    after = max((e["id"] for e in httpx.get(f"{server.url}/api/events").json()["events"]), default=0)
+    held = httpx.get(f"{server.url}/api/status").json()["k_p_pA"]
+
+    async def act_and_watch():
+        async with websockets.connect(url) as ws:
+            await _until(ws, lambda m: m.get("type") == "frame", 10)
+            await ws.send(json.dumps({"type": "params", "k_p": 120}))
+            await ws.send(json.dumps({"type": "params", "k_p": held}))
+            _, seen = await _until(ws, lambda m: len([e for e in m.get("events", []) if e["kind"] == "k_p"]) > 0, 10)
+            return [e for m in seen if m.get("type") == "frame" for e in m["events"]]
+
+    streamed = asyncio.run(act_and_watch())
+    logged = httpx.get(f"{server.url}/api/events", params={"after": after}).json()["events"]
+    k_p = [(e["kind"], e["k_p_pA"]) for e in logged if e["kind"] == "k_p"]
+    assert k_p[-2:] == [("k_p", 120.0), ("k_p", held)]
+    assert all(e["id"] > after and e["unix_s"] > 0 and "t_ms" in e for e in logged)
+    assert {e["id"] for e in streamed if e["kind"] == "k_p"} <= {e["id"] for e in logged}
+    assert any(e["kind"] == "k_p" and e["k_p_pA"] == 120.0 for e in streamed)
+    assert httpx.get(f"{server.url}/api/events", params={"after": -1}).status_code == 422

@@ -107,6 +107,27 @@ def test_errors_from_the_server_appear_on_the_page(chromium, served):
     page.close()
 
 
+def test_the_events_tab_lists_what_anyone_did_to_the_robot(chromium, served):
+    # k_p changes, stimuli, starts and stops were written to events.jsonl alone: the page showed none of them.
+    page = open_dashboard(chromium, served.dashboard_url)
+    page.get_by_role("tab", name="Events").click()
+    held = httpx.get(f"{served.url}/api/status").json()["k_p_pA"]
+    assert httpx.put(f"{served.url}/api/params", json={"k_p": 135}).status_code == 200  # another client: a script
+    page.get_by_text(re.compile(r"t = [\d.]+ s · k_p set to 135 pA")).wait_for(timeout=30_000)
+    httpx.put(f"{served.url}/api/params", json={"k_p": held})
+    for action in ("stop", "start"):
+        assert httpx.post(f"{served.url}/api/run", json={"action": action}).status_code == 200
+    lines = page.get_by_text(re.compile(r"^\d\d:\d\d:\d\d · t = "))
+    deadline = time.monotonic() + 30.0
+    while time.monotonic() < deadline:  # until the stop and the new start are listed (the first start is old)
+        what = [line.split(" s · ", 1)[1] for line in lines.all_inner_texts()]  # newest first
+        if what.count("start") >= 2 and "stop" in what:
+            break
+        time.sleep(0.2)
+    assert what.index("start") < what.index("stop") < what.index("k_p set to 135 pA"), what
+    page.close()
+
+
 def test_a_fault_is_loud_in_the_page_and_the_tab_title(chromium, served):
     page = open_dashboard(chromium, served.dashboard_url)
     page.wait_for_function("() => document.title === 'cpgbot · running'", timeout=10_000)
