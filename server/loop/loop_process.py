@@ -249,6 +249,7 @@ class LoopProcess:
         self.publisher = Publisher()
         self._read = 0
         self._polling = True
+        self._closed = threading.Event()  # wakes the event poller at once on close
         self._poller = threading.Thread(target=self._poll, name="cpgbot-frames", daemon=True)
         self._poller.start()
         self._event_poller = threading.Thread(target=self._poll_events, name="cpgbot-events", daemon=True)
@@ -348,12 +349,11 @@ class LoopProcess:
 
     def _poll_events(self) -> None:
         # Four times a second one request for the child's new events, however many clients read them here.
-        while self._polling:
-            time.sleep(0.25)
+        while not self._closed.wait(0.25):
             if self._dead():
                 continue
             try:
-                new = self._call(Command.EVENTS, self._child_events_seen, timeout=2.0)
+                new = self._call(Command.EVENTS, self._child_events_seen, timeout=1.0)
             except RuntimeError:
                 continue  # dead or stalled: the supervisor and the status say so
             for event in new:
@@ -431,6 +431,7 @@ class LoopProcess:
         """Stop the motors and the loop process (it closes the recorder), then free the ring."""
         self._closing = True
         self._polling = False
+        self._closed.set()
         if self._proc.is_alive():
             try:
                 with self._lock:
