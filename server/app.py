@@ -13,6 +13,7 @@ from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import JSONResponse
 from fastapi_offline import FastAPIOffline
 
+from server.clients import CountPeers, PeerLog
 from server.credentials import UPLOAD_HEADER
 from server.guard import RequestGuard, allowed_hosts_and_origins
 from server.jobs import JobManager
@@ -92,6 +93,8 @@ def create_app(settings: Settings, runtime: RuntimeHandle | None = None) -> Fast
     # Added last, the guard runs first: Host, Origin, token and body size before any route reads a byte.
     hosts, origins = allowed_hosts_and_origins(settings)  # once: on 0.0.0.0 it reads /proc and resolves names
     app.state.guard_origins = origins
+    app.state.peers = PeerLog()
+    app.add_middleware(CountPeers, log=app.state.peers)  # innermost: only what the guard let through
     app.add_middleware(
         CORSMiddleware,
         allow_origins=sorted(origins),

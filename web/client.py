@@ -10,6 +10,7 @@ import json
 import queue
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from urllib.parse import urlsplit, urlunsplit
@@ -24,6 +25,7 @@ from web.threads import StoppableThread
 #: Frames kept for the plots: 120 s at the stream's 100 Hz.
 HISTORY_FRAMES = 12_000
 STREAM_RATE_HZ = 100
+DELAYS_KEPT = 200  # the newest two seconds of frames at the stream's rate
 
 
 class ApiError(Exception):
@@ -151,11 +153,17 @@ class LiveState:
         self.connected = False
         self.disconnected_since: float | None = time.time()
         self.last_error: str | None = None
+        #: How late (ms) the newest frames arrived: the robot's clock when the loop made each, against this
+        #: machine's (the same clock when the dashboard runs on the robot, as ``cpgbot serve`` starts it).
+        self.delays_ms: deque[float] = deque(maxlen=DELAYS_KEPT)
 
     def on_frame(self, frame: dict) -> None:
+        arrived = time.time()
         with self.lock:
             if self.frame is not None and frame["t_ms"] < self.frame["t_ms"]:
                 self.history.clear()  # the server restarted: its clock began again
+            if frame.get("unix_s"):
+                self.delays_ms.append((arrived - frame["unix_s"]) * 1000.0)
             self.frame, self.frame_time = frame, time.monotonic()
             self.history.append(frame)
             self.frames_received += 1

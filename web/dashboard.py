@@ -279,6 +279,23 @@ def _image_html(data: bytes, alt: str, mime: str = "image/png") -> str:
     return f'<img alt="{alt}" src="data:{mime};base64,{encoded}" style="width: 100%; display: block">'
 
 
+def clients_line(pages: int, clients: dict | None, delays_ms: np.ndarray | None) -> str:
+    """Who is connected (this dashboard's pages, the server's streams and HTTP clients) and how late frames come."""
+    parts = [f"**Connected:** {pages} page{'s' if pages != 1 else ''} on this dashboard"]
+    if clients:
+        parts.append(
+            f"on the server {clients['streams']} live stream{'s' if clients['streams'] != 1 else ''} "
+            f"and {clients['http_peers']} HTTP client address{'es' if clients['http_peers'] != 1 else ''} "
+            f"in the last {clients['window_s']:g} s"
+        )
+    if delays_ms is not None and delays_ms.size:
+        parts.append(
+            f"frames reach the dashboard {np.median(delays_ms):.1f} ms after the loop made them "
+            f"(median of the last {delays_ms.size}; max {delays_ms.max():.1f} ms)"
+        )
+    return " · ".join(parts)
+
+
 def event_line(event: dict) -> str:
     """One event in words (markdown): wall clock, model time, what happened."""
     when = time.strftime("%H:%M:%S", time.localtime(event["unix_s"])) if event.get("unix_s") else "?"
@@ -423,6 +440,7 @@ class Dashboard:
             options = plots.lateness_options()
             self.lateness_plot = gui.add_uplot(_placeholder(options), **options, title="Loop lateness", height=180)
             self.gui_loop = gui.add_markdown("")
+            self.gui_clients = gui.add_markdown("")
         with tabs.add_tab("Events"):
             self.gui_events = gui.add_markdown("No events yet.")
         with tabs.add_tab("Motion capture"):
@@ -570,6 +588,7 @@ class Dashboard:
         with state.lock:
             connected, since, reason = state.connected, state.disconnected_since, state.last_error
             fresh = frame is not None and time.monotonic() - state.frame_time < FRESH_FRAME_S
+            delays = np.array(state.delays_ms) if fresh and state.delays_ms else None
         if connected:
             t = frame["t_ms"] / 1000.0 if frame else 0.0
             self.gui_banner.content = f"● Connected to {self.server_url} · {rate:.0f} frames/s · model time {t:.1f} s"
@@ -617,6 +636,8 @@ class Dashboard:
             text = "\n\n".join(event_line(event) for event in reversed(events))
             if text != self.gui_events.content:
                 self.gui_events.content = text
+        if status is not None:
+            self.gui_clients.content = clients_line(len(self.viser.get_clients()), status.get("clients"), delays)
         if lateness is not None:
             self.lateness_plot.data = plots.lateness_data(lateness)
         if mocap.version != self._mocap_version:

@@ -48,7 +48,7 @@ class FrameLayout:
 
     A row is: seq, step, t_ms, v[n], spiked[n], active[m], active module
     (-1 none), positions[4], efforts[4], direction, state, x_cm (NaN none),
-    markers_cm[6] (NaN none), seq again. A row is valid when both seq agree.
+    markers_cm[6] (NaN none), unix_s, seq again. A row is valid when both seq agree.
     """
 
     n_cells: int
@@ -71,6 +71,7 @@ class FrameLayout:
             ("state", 1),
             ("x_cm", 1),
             ("markers_cm", 6),
+            ("unix_s", 1),
             ("seq_end", 1),
         )
         out, start = {}, 0
@@ -100,6 +101,7 @@ class FrameLayout:
         row[f["state"]] = STATES.index(frame.state)
         row[f["x_cm"]] = np.nan if frame.x_cm is None else frame.x_cm
         row[f["markers_cm"]] = np.nan if frame.markers_cm is None else frame.markers_cm.ravel()
+        row[f["unix_s"]] = frame.unix_s
 
     def unpack(self, row: np.ndarray, modules: tuple[str, ...]) -> Frame:
         """The ``Frame`` held in ``row`` (a private copy)."""
@@ -119,6 +121,7 @@ class FrameLayout:
             state=str(STATES[int(row[f["state"]][0])]),
             x_cm=None if np.isnan(x_cm) else float(x_cm),
             markers_cm=None if np.isnan(markers[0]) else markers.reshape(3, 2),
+            unix_s=float(row[f["unix_s"]][0]),
         )
 
 

@@ -17,7 +17,9 @@ class Frame:
 
     ``v`` (n_cells,) mV; ``spikes`` the cells that spiked since the previous
     frame; ``active`` (n_modules,); ``positions`` and ``efforts`` (4,);
-    ``x_cm`` and ``markers_cm`` (3, 2) only on the simulated robot.
+    ``x_cm`` and ``markers_cm`` (3, 2) only on the simulated robot;
+    ``unix_s`` the robot's clock (s since the epoch) when the loop made it,
+    so that a consumer can tell how late it arrives.
     """
 
     t_ms: float
@@ -32,6 +34,7 @@ class Frame:
     state: str
     x_cm: float | None
     markers_cm: np.ndarray | None = None
+    unix_s: float = 0.0
 
 
 @dataclass

@@ -327,6 +327,7 @@ class Runtime:
             state=str(self.state),
             x_cm=self.robot.pose.x_cm if self._simulated else None,
             markers_cm=self.robot.markers_cm() if self._simulated else None,
+            unix_s=time.time(),
         )
         self._frame_spikes[:] = False
         self.publisher.offer(frame)

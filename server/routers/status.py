@@ -8,6 +8,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, HTTPException, Query, Request
 
+from server.clients import WINDOW_S
 from server.deps import ReadAuthorized, RuntimeDep
 from server.routers.camera import camera_state
 
@@ -23,12 +24,15 @@ _cache_lock = threading.Lock()
 
 @router.get("/status")
 def status(runtime: RuntimeDep, request: Request) -> dict:
-    """State, direction, model time, positions, efforts, active module, fault, loop timing and the camera."""
+    """State, direction, model time, positions, efforts, active module, fault, loop timing, the camera and the
+    clients (websocket streams open, addresses that made an HTTP request in the last 10 s)."""
     with _cache_lock:
         if _cache["runtime"] is runtime and time.monotonic() - _cache["at"] < STATUS_FRESH_S:
             return _cache["status"]
+        state = request.app.state
+        clients = {"streams": len(state.ws_clients), "http_peers": state.peers.recent(), "window_s": WINDOW_S}
         try:
-            answer = runtime.status() | {"camera": camera_state(request.app)}
+            answer = runtime.status() | {"camera": camera_state(request.app), "clients": clients}
         except RuntimeError as error:  # the loop process is alive but does not answer (stalled)
             raise HTTPException(503, str(error)) from error
         _cache.update(at=time.monotonic(), status=answer, runtime=runtime)

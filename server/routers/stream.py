@@ -41,6 +41,7 @@ def frame_message(
             "schema": SCHEMA_VERSION,
             "seq": frame.step,
             "t_ms": round(frame.t_ms, 3),
+            "unix_s": round(frame.unix_s, 4),
             "v": [round(float(v), 3) for v in frame.v],
             "spikes": spikes,
             "modules": dict(zip(modules, frame.active, strict=True)),

@@ -155,3 +155,25 @@ def test_operator_actions_are_events_in_the_api_and_in_the_stream(server):
     assert {e["id"] for e in streamed if e["kind"] == "k_p"} <= {e["id"] for e in logged}
     assert any(e["kind"] == "k_p" and e["k_p_pA"] == 120.0 for e in streamed)
     assert httpx.get(f"{server.url}/api/events", params={"after": -1}).status_code == 422
+
+
+def test_the_status_counts_the_open_streams_and_frames_carry_the_robots_clock(server):
+    # A researcher could not tell who else was watching or driving the robot, nor how late frames arrived.
+    url = server.url.replace("http", "ws") + "/ws/state?rate_hz=50"
+
+    async def two_streams():
+        async with websockets.connect(url) as first, websockets.connect(url) as second:
+            frame, _ = await _until(first, lambda m: m.get("type") == "frame", 10)
+            await _until(second, lambda m: m.get("type") == "frame", 10)
+            arrived = time.time()
+            await asyncio.sleep(0.05)  # past the status's 20 ms cache
+            during = httpx.get(f"{server.url}/api/status").json()["clients"]
+            return frame, arrived, during
+
+    frame, arrived, during = asyncio.run(two_streams())
+    assert 0.0 <= arrived - frame["unix_s"] < 2.0  # the loop's clock is this machine's: made just now
+    assert during["streams"] >= 2 and during["http_peers"] >= 1 and during["window_s"] == 10.0
+    deadline = time.monotonic() + 5.0
+    while httpx.get(f"{server.url}/api/status").json()["clients"]["streams"] > during["streams"] - 2:
+        assert time.monotonic() < deadline, "closed streams are still counted"
+        time.sleep(0.1)

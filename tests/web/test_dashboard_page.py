@@ -191,6 +191,12 @@ def test_pages_survive_the_server_going_away_and_coming_back(chromium, tmp_path)
                 # software WebGL on 2 cores answer the test's polls seconds late).
                 page.get_by_text(re.compile(r"Connected to .* [1-9]\d* frames/s")).wait_for(timeout=30_000)
                 assert "Server unreachable" not in page.inner_text("body")
+            # Each page sees the other one and how late the frames come (the dashboard is the server's one stream).
+            pages[0].get_by_role("tab", name="Robot").click()
+            connected = pages[0].get_by_text(re.compile(r"2 pages on this dashboard · on the server 1 live stream"))
+            connected.wait_for(timeout=30_000)
+            delay = float(re.search(r"dashboard ([\d.]+) ms after the loop", connected.inner_text()).group(1))
+            assert 0.0 <= delay < 1000.0
         finally:
             second.stop()
     finally:

@@ -200,3 +200,13 @@ def test_the_cells_no_module_plot_shows_can_be_chosen_and_start_with_the_stimulu
         )
     t, aversive, _, _ = plots.voltage_data(history.last(10), [labels.index(c) for c in chosen])
     assert aversive[5] == plots.SPIKE_PEAK_MV and np.all(np.delete(aversive, 5) < -50)
+
+
+def test_the_connections_line_counts_pages_streams_clients_and_how_late_frames_come():
+    from web.dashboard import clients_line
+
+    line = clients_line(1, {"streams": 2, "http_peers": 1, "window_s": 10.0}, np.array([2.0, 3.0, 40.0]))
+    assert line.startswith("**Connected:** 1 page on this dashboard")
+    assert "2 live streams and 1 HTTP client address in the last 10 s" in line
+    assert "3.0 ms after the loop made them (median of the last 3; max 40.0 ms)" in line
+    assert "ms after" not in clients_line(3, None, None)  # no frames (a stopped robot): no delay claimed
