@@ -148,8 +148,13 @@ def test_operator_actions_are_events_in_the_api_and_in_the_stream(server):
             return [e for m in seen if m.get("type") == "frame" for e in m["events"]]
 
     streamed = asyncio.run(act_and_watch())
-    logged = httpx.get(f"{server.url}/api/events", params={"after": after}).json()["events"]
-    k_p = [(e["kind"], e["k_p_pA"]) for e in logged if e["kind"] == "k_p"]
+    deadline = time.monotonic() + 5.0  # the loop process relays its child's events four times a second
+    while True:
+        logged = httpx.get(f"{server.url}/api/events", params={"after": after}).json()["events"]
+        k_p = [(e["kind"], e["k_p_pA"]) for e in logged if e["kind"] == "k_p"]
+        if len(k_p) >= 2 or time.monotonic() > deadline:
+            break
+        time.sleep(0.1)
     assert k_p[-2:] == [("k_p", 120.0), ("k_p", held)]
     assert all(e["id"] > after and e["unix_s"] > 0 and "t_ms" in e for e in logged)
     assert {e["id"] for e in streamed if e["kind"] == "k_p"} <= {e["id"] for e in logged}
