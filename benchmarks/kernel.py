@@ -6,8 +6,10 @@ run on this machine. Brian2 runs in runtime mode with the cython target in
 its own virtual environment. The two sides take turns for ``--rounds``
 rounds and each keeps its best: this VM's speed changes by up to 1.6x from
 one spell of seconds to the next, and measuring one side in a fast spell
-and the other in a slow one would move the ratio by as much. Prints a
-table and, last, one JSON line.
+and the other in a slow one would move the ratio by as much. Each turn of
+cpgbot's spans at least 1.5 s of wall time, as one of Brian2's does, so
+that both sample the machine's speed over as long. Prints a table and,
+last, one JSON line.
 
     .venv/bin/python benchmarks/kernel.py [--duration-s 10] [--rounds 4]
 """
@@ -33,14 +35,21 @@ DT_MS = 0.5
 KICK = ("A.E1", 10.0)
 
 
-def cpgbot_us_per_step(network, duration_ms: float, repeats: int = 20) -> tuple[float, dict]:
+def cpgbot_us_per_step(network, duration_ms: float, repeats: int = 20, span_s: float = 1.5) -> tuple[float, dict]:
+    """Best of at least ``repeats`` runs, repeated until they span ``span_s`` s of wall time.
+
+    Twenty runs of the ring take a tenth of a second, Brian2's turn (three runs) more than a second: without
+    the span, cpgbot's turn would sample the machine's speed at one instant and Brian2's over many, and a
+    slow instant would move the ratio by the 1.6x this VM swings.
+    """
     pulses = [kick(*KICK)]
     simulate(network, 50.0, DT_MS, pulses)  # compile (or load the cache) outside the timing
-    best = np.inf
-    for _ in range(repeats):
+    best, done, start = np.inf, 0, time.perf_counter()
+    while done < repeats or time.perf_counter() - start < span_s:
         t0 = time.perf_counter()
         result = simulate(network, duration_ms, DT_MS, pulses, record_every=0)  # spikes only, as Brian2
         best = min(best, time.perf_counter() - t0)
+        done += 1
     return best / round(duration_ms / DT_MS) * 1e6, result.spike_counts()
 
 
