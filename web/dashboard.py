@@ -27,7 +27,7 @@ from hardware.limits import K_P_MAX_PA, K_P_MIN_PA, PWM_CEILING, PWM_LIMIT_DEFAU
 from server.credentials import UPLOAD_S, issue
 from web import plots
 from web.access import DashboardAccess, install, login_needed
-from web.client import ApiClient, ApiError, LiveState, NetworkInfo, StateStream
+from web.client import STREAM_RATE_HZ, ApiClient, ApiError, LiveState, NetworkInfo, StateStream
 from web.robot_scene import RobotScene
 from web.threads import StoppableThread
 from web.upload import upload_html
@@ -397,6 +397,21 @@ class Dashboard:
                 hint="Largest duty cycle of any actuator",
             )
             self.gui_errors = gui.add_markdown("")
+        # The view is the dashboard's, as the cell choice is: every open page sees it (one lab, one robot).
+        with gui.add_folder("Plots"):
+            self.gui_freeze = gui.add_checkbox(
+                "Freeze", False, hint="Hold every plot still: drag to zoom, read the values under the cursor"
+            )
+            self.gui_fast_window = gui.add_dropdown(
+                "Voltage window (s)",
+                [f"{w:g}" for w in plots.VOLTAGE_WINDOWS_S],
+                initial_value=f"{plots.VOLTAGE_WINDOW_S:g}",
+            )
+            self.gui_slow_window = gui.add_dropdown(
+                "Raster and extension window (s)",
+                [f"{w:g}" for w in plots.SLOW_WINDOWS_S],
+                initial_value=f"{plots.SLOW_WINDOW_S:g}",
+            )
         tabs = gui.add_tab_group()
         with tabs.add_tab("Network"):
             options = plots.activity_options(network.modules)
@@ -450,6 +465,10 @@ class Dashboard:
             self.gui_traces = gui.add_html("")
             self.gui_displacement = gui.add_html("")
         self._mocap_version = 0
+
+        self.gui_freeze.on_update(lambda _event: self._freeze(self.gui_freeze.value))
+        self.gui_fast_window.on_update(lambda _event: self._set_windows())
+        self.gui_slow_window.on_update(lambda _event: self._set_windows())
 
         @self.gui_stimulus.on_click
         def _(event: viser.GuiEvent) -> None:
@@ -559,11 +578,31 @@ class Dashboard:
 
     def _plot_rows(self) -> tuple[dict, dict] | None:
         history = self.state.history
-        if history.count < 2:
+        if history.count < 2 or self.gui_freeze.value:
             return None
-        fast = history.last(int(plots.VOLTAGE_WINDOW_S * 100))
-        slow = history.last(int(plots.SLOW_WINDOW_S * 100))
+        fast = history.last(int(float(self.gui_fast_window.value) * STREAM_RATE_HZ))
+        slow = history.last(int(float(self.gui_slow_window.value) * STREAM_RATE_HZ))
         return fast, slow
+
+    def _live_plots(self) -> list:
+        """The plots whose legend can show live values (the raster has none)."""
+        fixed = [self.chosen_plot, self.extension_plot, self.lateness_plot, self.speed_plot]
+        return [*self.voltage_plots.values(), *fixed]
+
+    def _freeze(self, frozen: bool) -> None:
+        """Stop (or resume) every plot's updates; frozen plots show the values under the cursor."""
+        with self.viser.atomic():
+            for plot in self._live_plots():
+                plot.legend = plots.LEGEND_FROZEN if frozen else plots.LEGEND
+
+    def _set_windows(self) -> None:
+        """The x ranges of the plots after a window was chosen (the data follow at the next update)."""
+        fast, slow = float(self.gui_fast_window.value), float(self.gui_slow_window.value)
+        with self.viser.atomic():
+            for plot in [*self.voltage_plots.values(), self.chosen_plot]:
+                plot.scales = plots.voltage_scales(fast)
+            self.activity_plot.scales = plots.activity_scales(len(self.state.network.modules), slow)
+            self.extension_plot.scales = plots.extension_scales(slow)
 
     def _choose_cells(self) -> None:
         """A cell picked in a dropdown: the plot's series are renamed and its data follow from the next frame."""
@@ -638,13 +677,14 @@ class Dashboard:
                 self.gui_events.content = text
         if status is not None:
             self.gui_clients.content = clients_line(len(self.viser.get_clients()), status.get("clients"), delays)
-        if lateness is not None:
+        frozen = self.gui_freeze.value
+        if lateness is not None and not frozen:
             self.lateness_plot.data = plots.lateness_data(lateness)
         if mocap.version != self._mocap_version:
             self._mocap_version = mocap.version
             self._show_mocap(mocap)
         if camera is not None:
-            self._show_camera(camera, jpeg, speeds)
+            self._show_camera(camera, jpeg, None if frozen else speeds)
 
     def _show_camera(self, camera: dict, jpeg: bytes | None, speeds: np.ndarray | None) -> None:
         for handle in (self.gui_camera, self.speed_plot, self.gui_camera_image):

@@ -16,6 +16,9 @@ ACTUATOR_COLORS = ("#e8590c", "#1c7ed6", "#f08c00", "#7048e8")
 SPIKE_PEAK_MV = 30.0
 VOLTAGE_WINDOW_S = 2.0
 SLOW_WINDOW_S = 60.0
+#: The windows (s) the page offers for the voltage plots and for the raster and extensions (the history is 120 s).
+VOLTAGE_WINDOWS_S = (1.0, 2.0, 5.0, 10.0)
+SLOW_WINDOWS_S = (15.0, 30.0, 60.0, 120.0)
 LATENESS_WINDOW_S = 120.0
 #: Most points per series sent for the long windows.
 MAX_POINTS = 600
@@ -38,17 +41,19 @@ def axes(y_label: str, y_size: int = 44, x_label: str = "s before the newest fra
     )
 
 
-#: Legends name the series only; live values under the cursor would crowd the narrow panel.
+#: Legends name the series only while the plots run; live values under the cursor would crowd the narrow panel.
 LEGEND = {"live": False}
+#: Frozen plots show the values under the cursor: the reason to freeze them is to read them.
+LEGEND_FROZEN = {"live": True}
 
 
-def voltage_options(module: str) -> dict:
+def voltage_options(module: str, window_s: float = VOLTAGE_WINDOW_S) -> dict:
     series = [{"label": "t - now (s)"}] + [
         {"label": f"{module}.{c}", "stroke": CELL_COLORS[c], "width": 1.25} for c in ("E1", "E2", "I")
     ]
     return {
         "series": tuple(series),
-        "scales": x_scale(VOLTAGE_WINDOW_S) | {"y": {"range": (-90.0, 40.0)}},
+        "scales": voltage_scales(window_s),
         "legend": LEGEND,
         "axes": axes("mV", 44),
     }
@@ -59,7 +64,11 @@ CHOSEN_COLORS = ("#e8590c", "#1971c2", "#2f9e44")
 CHOSEN_SLOTS = 3
 
 
-def chosen_cells_options(labels: list[str]) -> dict:
+def voltage_scales(window_s: float) -> dict:
+    return x_scale(window_s) | {"y": {"range": (-90.0, 40.0)}}
+
+
+def chosen_cells_options(labels: list[str], window_s: float = VOLTAGE_WINDOW_S) -> dict:
     """Membrane potentials of cells the user picks by name (any of the network's, muscles and stimuli too)."""
     series = [{"label": "t - now (s)"}] + [
         {"label": label, "stroke": CHOSEN_COLORS[k % len(CHOSEN_COLORS)], "width": 1.25}
@@ -67,7 +76,7 @@ def chosen_cells_options(labels: list[str]) -> dict:
     ]
     return {
         "series": tuple(series),
-        "scales": x_scale(VOLTAGE_WINDOW_S) | {"y": {"range": (-90.0, 40.0)}},
+        "scales": voltage_scales(window_s),
         "legend": LEGEND,
         "axes": axes("mV", 44),
     }
@@ -113,7 +122,7 @@ def marks_series(label: str, color: str, size: float) -> dict:
     }
 
 
-def activity_options(modules: list[str]) -> dict:
+def activity_options(modules: list[str], window_s: float = SLOW_WINDOW_S) -> dict:
     """A spike raster: one row per module (named on the axis, the first at the top), stimuli above them."""
     n = len(modules)
     forward = [m for m in modules if not m.startswith("r")]
@@ -132,10 +141,14 @@ def activity_options(modules: list[str]) -> dict:
     y_axis = {k: v for k, v in y_axis.items() if k != "label"} | {"splits": rows, "values": names}
     return {
         "series": tuple(series),
-        "scales": x_scale(SLOW_WINDOW_S) | {"y": {"range": (-0.6, n + 0.6)}},
+        "scales": activity_scales(n, window_s),
         "legend": {"show": False},
         "axes": (x_axis, y_axis),
     }
+
+
+def activity_scales(n_modules: int, window_s: float) -> dict:
+    return x_scale(window_s) | {"y": {"range": (-0.6, n_modules + 0.6)}}
 
 
 def block_reduce(rows: dict, max_points: int = MAX_POINTS) -> tuple[np.ndarray, int]:
@@ -166,13 +179,17 @@ def activity_data(rows: dict, module_cells: list[list[int]], stimulus_cells: lis
     return (ago(rows["t_s"])[keep], *[traces[:, j] for j in range(n + 1)])
 
 
-def extension_options() -> dict:
+def extension_scales(window_s: float) -> dict:
+    return x_scale(window_s) | {"y": {"range": (-0.05, 1.05)}}
+
+
+def extension_options(window_s: float = SLOW_WINDOW_S) -> dict:
     series = [{"label": "t - now (s)"}] + [
         {"label": f"z{i + 1}", "stroke": ACTUATOR_COLORS[i], "width": 1.5} for i in range(4)
     ]
     return {
         "series": tuple(series),
-        "scales": x_scale(SLOW_WINDOW_S) | {"y": {"range": (-0.05, 1.05)}},
+        "scales": extension_scales(window_s),
         "legend": LEGEND,
         "axes": axes("extension", 44),
     }

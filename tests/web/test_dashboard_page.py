@@ -216,3 +216,31 @@ def test_any_cell_can_be_chosen_for_the_voltage_plot(chromium, served):
     page.locator(".uplot-container", has_text="flex2").wait_for(timeout=10_000)
     assert "ext1" not in page.locator(".uplot-container", has_text="flex2").inner_text()
     page.close()
+
+
+def test_frozen_plots_hold_still_and_read_out_under_the_cursor_over_the_chosen_window(chromium, served):
+    # The plots scrolled at 10 Hz with no way to stop them, read a value or look further back than 2 s.
+    page = open_dashboard(chromium, served.dashboard_url)
+    page.get_by_role("combobox", name="Voltage window (s)").click()
+    page.get_by_role("option", name="10", exact=True).click()
+    time.sleep(3.0)  # the plots fill their new window from the history
+    page.get_by_role("checkbox", name="Freeze").check()
+    time.sleep(1.0)
+    before = voltage_plots(page)
+    time.sleep(1.5)
+    assert all(np.array_equal(b, a) for b, a in zip(before, voltage_plots(page), strict=True)), "frozen plots moved"
+    plot = page.locator(".uplot-container", has_text="Module A: membrane potentials")
+    area = plot.locator(".u-over").bounding_box()  # the plotting area, right of the y axis
+    readout = plot.locator(".u-legend .u-value").first
+    deadline = time.monotonic() + 20.0
+    while not re.fullmatch(r"-?[\d.]+", readout.inner_text() if readout.count() else ""):
+        assert time.monotonic() < deadline, "no value under the cursor"
+        for fraction in (0.2, 0.1):  # a tenth from the left, reached by a move (uPlot reads mouse moves)
+            page.mouse.move(area["x"] + fraction * area["width"], area["y"] + 0.5 * area["height"])
+        time.sleep(0.5)
+    t = float(readout.inner_text())
+    assert -9.5 < t < -8.5, t  # a tenth into a 10 s window, not the default 2 s one
+    page.get_by_role("checkbox", name="Freeze").uncheck()
+    time.sleep(1.5)
+    assert not all(np.array_equal(b, a) for b, a in zip(before, voltage_plots(page), strict=True)), "still frozen"
+    page.close()

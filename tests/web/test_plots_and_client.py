@@ -210,3 +210,12 @@ def test_the_connections_line_counts_pages_streams_clients_and_how_late_frames_c
     assert "2 live streams and 1 HTTP client address in the last 10 s" in line
     assert "3.0 ms after the loop made them (median of the last 3; max 40.0 ms)" in line
     assert "ms after" not in clients_line(3, None, None)  # no frames (a stopped robot): no delay claimed
+
+
+def test_every_window_the_page_offers_fits_in_the_history_and_sets_the_x_range():
+    from web.client import HISTORY_FRAMES, STREAM_RATE_HZ
+
+    assert max(plots.VOLTAGE_WINDOWS_S + plots.SLOW_WINDOWS_S) * STREAM_RATE_HZ <= HISTORY_FRAMES
+    assert plots.voltage_options("A", 10.0)["scales"]["x"]["range"] == (-10.0, 0.0)
+    assert plots.activity_options(["A", "B"], 120.0)["scales"]["x"]["range"] == (-120.0, 0.0)
+    assert plots.extension_options(15.0)["scales"]["x"]["range"] == (-15.0, 0.0)
