@@ -1,4 +1,5 @@
-"""Short-lived credentials derived from the server's token: a dashboard login session and an upload-only pass.
+"""Short-lived credentials derived from the server's token: a dashboard login session, an upload-only pass and a
+download-only pass (recordings).
 
 The token itself never reaches a browser. A credential is
 ``purpose.expiry.nonce.signature``, signed with HMAC-SHA256 under a key
@@ -22,6 +23,10 @@ SESSION_S = 12 * 3600.0
 UPLOAD_S = 3600.0
 #: Header in which the dashboard's page sends its upload pass.
 UPLOAD_HEADER = "X-Upload-Credential"
+DOWNLOAD_S = 3600.0
+#: Query parameter of a recording's download link that carries its pass: a link cannot set a header. The pass
+#: opens ``GET /api/recordings/{name}`` alone, for an hour, as a pre-signed URL does.
+DOWNLOAD_QUERY = "pass"
 
 
 def _signature(token: str, payload: str) -> str:
@@ -31,7 +36,7 @@ def _signature(token: str, payload: str) -> str:
 
 
 def issue(token: str, purpose: str, lifetime_s: float, now: float | None = None) -> str:
-    """A credential for ``purpose`` ("session", "upload") valid ``lifetime_s`` seconds from ``now``."""
+    """A credential for ``purpose`` ("session", "upload", "download") valid ``lifetime_s`` seconds from ``now``."""
     expiry = int((time.time() if now is None else now) + lifetime_s)
     payload = f"{purpose}.{expiry}.{secrets.token_urlsafe(9)}"
     return f"{payload}.{_signature(token, payload)}"

@@ -9,7 +9,7 @@ from typing import Annotated
 
 from fastapi import Depends, HTTPException, Request, WebSocket, WebSocketDisconnect, status
 
-from server.credentials import UPLOAD_HEADER, valid
+from server.credentials import DOWNLOAD_QUERY, UPLOAD_HEADER, valid
 from server.jobs import JobManager
 from server.loop.handle import RuntimeHandle
 from server.settings import Settings
@@ -59,6 +59,19 @@ def require_upload_right(request: Request) -> None:
         require_token(request)
 
 
+def download_authorised(settings: Settings, headers, query: dict) -> bool:
+    """Reads open, the token, or the dashboard's download pass (query ``pass``) for a recording's download."""
+    if not settings.protect_reads or token_ok(settings, headers.get("authorization")):
+        return True
+    return valid(settings.token, "download", query.get(DOWNLOAD_QUERY))
+
+
+def require_download_right(request: Request) -> None:
+    """Like ``require_read_token``, but the dashboard's download pass will also do."""
+    if not download_authorised(request.app.state.settings, request.headers, request.query_params):
+        require_token(request)
+
+
 def require_read_token(request: Request) -> None:
     """Like ``require_token`` for read-only routes, when ``protect_reads`` is set."""
     if request.app.state.settings.protect_reads:
@@ -98,3 +111,4 @@ JobsDep = Annotated[JobManager, Depends(get_jobs)]
 Authorized = Depends(require_token)
 UploadAuthorized = Depends(require_upload_right)
 ReadAuthorized = Depends(require_read_token)
+DownloadAuthorized = Depends(require_download_right)

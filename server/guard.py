@@ -8,11 +8,13 @@ them in OpenAPI); this guard is what makes the order safe.
 
 from __future__ import annotations
 
+from urllib.parse import parse_qsl
+
 from starlette.datastructures import Headers
 from starlette.responses import JSONResponse
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from server.deps import token_ok, upload_authorised
+from server.deps import download_authorised, token_ok, upload_authorised
 from server.origins import dashboard_origins, host_names, host_of
 from server.settings import Settings
 
@@ -20,6 +22,8 @@ STATE_CHANGING = frozenset({"POST", "PUT", "PATCH", "DELETE"})
 #: Routes whose body is a video (multipart or raw), not JSON; the upload route streams and limits it itself.
 #: The dashboard's page may authorise them with its upload pass instead of the token.
 UPLOAD_PATHS = frozenset({"/api/mocap"})
+#: ``GET`` of a path right under it is a recording's download, which a download pass opens.
+DOWNLOAD_PREFIX = "/api/recordings/"
 #: The dashboard's login form: a browser form post (not JSON) that carries the token in its body.
 LOGIN_PATHS = frozenset({"/api/login", "/api/logout"})
 #: The largest JSON body a control route needs is a few dozen bytes.
@@ -71,7 +75,7 @@ class RequestGuard:
             await self.app(scope, _replay(body, receive), send)
             return
         needs_token = method in STATE_CHANGING or (self.settings.protect_reads and path.startswith("/api/"))
-        if needs_token and method != "OPTIONS" and not _authorised(self.settings, headers, method, path):
+        if needs_token and method != "OPTIONS" and not _authorised(self.settings, headers, scope):
             await _refuse(
                 scope, receive, send, 401, "this route needs 'Authorization: Bearer <token>'",
                 {"WWW-Authenticate": "Bearer"},
@@ -99,9 +103,13 @@ def allowed_hosts_and_origins(settings: Settings) -> tuple[set[str], set[str]]:
     return hosts, dashboard_origins(hosts, settings.dashboard_port) | set(settings.cors_origins)
 
 
-def _authorised(settings: Settings, headers: Headers, method: str, path: str) -> bool:
+def _authorised(settings: Settings, headers: Headers, scope: Scope) -> bool:
+    method, path = scope["method"], scope["path"]
     if method == "POST" and path in UPLOAD_PATHS:
         return upload_authorised(settings, headers)
+    if method == "GET" and path.startswith(DOWNLOAD_PREFIX) and "/" not in path[len(DOWNLOAD_PREFIX) :]:
+        query = dict(parse_qsl(scope.get("query_string", b"").decode("latin-1")))
+        return download_authorised(settings, headers, query)
     return token_ok(settings, headers.get("authorization"))
 
 

@@ -24,10 +24,11 @@ import numpy as np
 import viser
 
 from hardware.limits import K_P_MAX_PA, K_P_MIN_PA, PWM_CEILING, PWM_LIMIT_DEFAULT, default_k_p
-from server.credentials import UPLOAD_S, issue
+from server.credentials import DOWNLOAD_S, UPLOAD_S, issue
 from web import plots
 from web.access import DashboardAccess, install, login_needed
 from web.client import STREAM_RATE_HZ, ApiClient, ApiError, LiveState, NetworkInfo, StateStream
+from web.recordings import recordings_html, recordings_key
 from web.robot_scene import RobotScene
 from web.threads import StoppableThread
 from web.upload import upload_html
@@ -37,6 +38,7 @@ PLOT_EVERY = 2  # plots at 10 Hz
 TEXT_EVERY = 5  # texts at 4 Hz
 STATUS_POLL_S = 0.5
 MOCAP_POLL_S = 1.0
+RECORDINGS_POLL_S = 10.0  # the server walks every recording's files to answer: not more often
 ERROR_SHOWN_S = 20.0
 FRESH_FRAME_S = 0.5
 LATENESS_POINTS = 240
@@ -90,6 +92,8 @@ class ApiWorker:
         self.events: deque[dict] = deque(maxlen=EVENTS_SHOWN)
         self._events_after = 0
         self._sim_time_ms = -1.0
+        #: GET /api/recordings (None until it answers).
+        self.recordings: list[dict] | None = None
         self._t0 = time.monotonic()
         self._thread = StoppableThread(self._run, "cpgbot-api-worker")
         self.start, self.stop = self._thread.start, self._thread.stop
@@ -118,10 +122,10 @@ class ApiWorker:
                 stopping.wait(1.0)
 
     def _serve(self, stopping: threading.Event) -> None:
-        next_status = next_mocap = 0.0
+        next_status = next_mocap = next_recordings = 0.0
         while not stopping.is_set():
             now = time.monotonic()
-            wait = max(0.0, min(next_status, next_mocap) - now)
+            wait = max(0.0, min(next_status, next_mocap, next_recordings) - now)
             try:
                 command = self.commands.get(timeout=wait)
             except queue.Empty:
@@ -145,6 +149,14 @@ class ApiWorker:
             if now >= next_mocap:
                 next_mocap = now + MOCAP_POLL_S
                 self._poll_mocap()
+            if now >= next_recordings:
+                next_recordings = now + RECORDINGS_POLL_S
+                try:
+                    recordings = self.api.request("GET", "/api/recordings")
+                except ApiError:
+                    recordings = None
+                with self.lock:
+                    self.recordings = recordings if isinstance(recordings, list) else None
 
     def _poll_status(self, now: float) -> None:
         try:
@@ -458,6 +470,11 @@ class Dashboard:
             self.gui_clients = gui.add_markdown("")
         with tabs.add_tab("Events"):
             self.gui_events = gui.add_markdown("No events yet.")
+        with tabs.add_tab("Recordings"):
+            self.gui_recordings = gui.add_html("")
+            self._recordings_key = ""
+            self._download_pass: str | None = None
+            self._download_pass_at = -np.inf
         with tabs.add_tab("Motion capture"):
             self.gui_upload = gui.add_html(upload_html(self.server_url, self._upload_pass()))
             self.gui_mocap = gui.add_markdown("No video analysed yet.")
@@ -643,6 +660,7 @@ class Dashboard:
             lateness = np.array(worker.lateness) if len(worker.lateness) > 1 else None
             mocap = worker.mocap
             events = list(worker.events)
+            recordings = worker.recordings
             camera, jpeg = worker.camera, worker.camera_jpeg
             speeds = np.array(worker.camera_speed) if len(worker.camera_speed) > 1 else None
         if connected and (fresh or status is not None):
@@ -675,6 +693,7 @@ class Dashboard:
             text = "\n\n".join(event_line(event) for event in reversed(events))
             if text != self.gui_events.content:
                 self.gui_events.content = text
+        self._show_recordings(recordings, ((status or {}).get("recorder") or {}).get("free_bytes"))
         if status is not None:
             self.gui_clients.content = clients_line(len(self.viser.get_clients()), status.get("clients"), delays)
         frozen = self.gui_freeze.value
@@ -685,6 +704,15 @@ class Dashboard:
             self._show_mocap(mocap)
         if camera is not None:
             self._show_camera(camera, jpeg, None if frozen else speeds)
+
+    def _show_recordings(self, recordings: list[dict] | None, free_bytes: int | None) -> None:
+        """The Recordings tab, re-sent only when the list, the free space (MB) or the download pass changed."""
+        if self.token and time.monotonic() - self._download_pass_at > DOWNLOAD_S / 3:
+            self._download_pass, self._download_pass_at = issue(self.token, "download", DOWNLOAD_S), time.monotonic()
+        key = recordings_key(recordings, free_bytes, self._download_pass)
+        if key != self._recordings_key:
+            self._recordings_key = key
+            self.gui_recordings.content = recordings_html(self.server_url, recordings, free_bytes, self._download_pass)
 
     def _show_camera(self, camera: dict, jpeg: bytes | None, speeds: np.ndarray | None) -> None:
         for handle in (self.gui_camera, self.speed_plot, self.gui_camera_image):

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import itertools
+import shutil
 import signal
 import threading
 import time
@@ -252,6 +253,7 @@ class Runtime:
                 "folder": str(self.recorder.folder),
                 "dropped_blocks": self.recorder.dropped_blocks,
                 "error": self.recorder.error,
+                "free_bytes": _free_bytes(self.recorder.folder),
             },
         }
 
@@ -399,3 +401,11 @@ class Runtime:
             self.recorder.close()
             self.recorder = None
         self.robot.close()
+
+
+def _free_bytes(folder) -> int | None:
+    """Bytes free on the disk that holds ``folder`` (None when it cannot be read): recordings grow ~50 MB/min."""
+    try:
+        return shutil.disk_usage(folder).free
+    except OSError:
+        return None

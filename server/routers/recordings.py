@@ -11,9 +11,9 @@ from pathlib import Path
 from fastapi import APIRouter, HTTPException, status
 from fastapi.responses import StreamingResponse
 
-from server.deps import ReadAuthorized, SettingsDep
+from server.deps import DownloadAuthorized, ReadAuthorized, SettingsDep
 
-router = APIRouter(prefix="/api/recordings", tags=["recordings"], dependencies=[ReadAuthorized])
+router = APIRouter(prefix="/api/recordings", tags=["recordings"])
 
 
 def _folders(root: Path | None) -> list[Path]:
@@ -33,20 +33,41 @@ def _meta(folder: Path) -> tuple[dict, str | None]:
     return (meta, None) if isinstance(meta, dict) else ({}, "meta.json does not hold an object")
 
 
-@router.get("")
+def _duration_s(segments: list[Path]) -> float | None:
+    """Model time (s) from the first step of the first segment to the last of the last, from their footers
+    (the column statistics of ``t_ms``: no rows are read); None when they cannot be read."""
+    if not segments:
+        return None
+    try:
+        import pyarrow.parquet as pq
+
+        def t_ms_range(path: Path) -> tuple[float, float]:
+            meta = pq.read_metadata(path)
+            column = meta.schema.names.index("t_ms")
+            stats = [meta.row_group(k).column(column).statistics for k in range(meta.num_row_groups)]
+            return min(s.min for s in stats), max(s.max for s in stats)
+
+        return (t_ms_range(segments[-1])[1] - t_ms_range(segments[0])[0]) / 1000.0
+    except (ImportError, OSError, ValueError, AttributeError, TypeError):
+        return None  # no pyarrow, a damaged segment, or one without statistics
+
+
+@router.get("", dependencies=[ReadAuthorized])
 def recordings(settings: SettingsDep) -> list[dict]:
-    """Every recording: name, start time, segment count, size (bytes), and ``damaged`` (why, or null)."""
+    """Every recording: name, start time, segment count, model time covered (s), size (bytes), and ``damaged``
+    (why, or null)."""
     out = []
     for folder in _folders(settings.record_dir):
         meta, damaged = _meta(folder)
         files = [p for p in folder.rglob("*") if p.is_file()]
-        segments = len(list((folder / "segments").glob("[0-9]*.parquet")))
+        segments = sorted((folder / "segments").glob("[0-9]*.parquet"))
         out.append(
             {
                 "name": folder.name,
                 "started_unix": meta.get("started_unix"),
                 "dt_ms": meta.get("dt_ms"),
-                "segments": segments,
+                "segments": len(segments),
+                "duration_s": _duration_s(segments),
                 "bytes": sum(p.stat().st_size for p in files),
                 "damaged": damaged,
                 "url": f"/api/recordings/{folder.name}",
@@ -92,9 +113,10 @@ def _zip_stream(folder: Path) -> Iterator[bytes]:
     yield sink.take()
 
 
-@router.get("/{name}")
+@router.get("/{name}", dependencies=[DownloadAuthorized])
 def download(name: str, settings: SettingsDep) -> StreamingResponse:
-    """A recording as a zip (meta.json, events.jsonl, segments/*.parquet)."""
+    """A recording as a zip (meta.json, events.jsonl, segments/*.parquet); with reads protected, the token or the
+    dashboard's download pass (``?pass=``) opens it."""
     folders = {p.name: p for p in _folders(settings.record_dir)}
     if name not in folders:
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"no recording {name!r}")

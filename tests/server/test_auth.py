@@ -23,3 +23,29 @@ def test_token_is_required_off_loopback(tmp_path):
     assert Settings(host="127.0.0.1").token is None
     assert Settings(host="192.0.2.10", protect_reads=False, data_dir=tmp_path).protect_reads is False
     assert Settings(host="127.0.0.1").protect_reads is False
+
+
+def test_a_download_pass_opens_a_recordings_download_and_nothing_else(tmp_path):
+    # Off loopback reads need the token, and a browser link cannot send a header: the page's download links
+    # carry a short-lived download-only pass instead (a pre-signed URL), which must open nothing else.
+    import json
+
+    from server.credentials import issue
+
+    recording = tmp_path / "recordings" / "20261217-120000"
+    (recording / "segments").mkdir(parents=True)
+    (recording / "meta.json").write_text(json.dumps({"dt_ms": 0.5}))
+    token = "s3cret-token"
+    settings = Settings(host="192.0.2.10", token=token, data_dir=tmp_path / "data", record_dir=tmp_path / "recordings")
+    good, upload = issue(token, "download", 60), issue(token, "upload", 60)
+    with TestClient(create_app(settings), base_url="http://192.0.2.10:8000") as client:
+        url = f"/api/recordings/{recording.name}"
+        assert client.get(url).status_code == 401
+        answer = client.get(url, params={"pass": good})
+        assert answer.status_code == 200 and answer.headers["content-type"] == "application/zip"
+        assert client.get(url, params={"pass": upload}).status_code == 401  # another purpose's pass
+        assert client.get(url, params={"pass": issue(token, "download", -1)}).status_code == 401  # expired
+        assert client.get(url, params={"pass": issue("another-token", "download", 60)}).status_code == 401
+        assert client.get("/api/recordings", params={"pass": good}).status_code == 401  # not the list
+        assert client.get("/api/status", params={"pass": good}).status_code == 401
+        assert client.post("/api/run", params={"pass": good}, json={"action": "stop"}).status_code == 401

@@ -21,6 +21,8 @@ def test_a_recording_is_listed_and_downloads_as_a_zip(tmp_path):
         assert len(listing) == 1, "the server records into --record"
         newest = listing[0]
         assert newest["dt_ms"] == 0.5 and newest["bytes"] > 0 and newest["url"].endswith(newest["name"])
+        assert 1.0 < newest["duration_s"] < 60.0  # the model time it covers, from the segments' footers
+        assert httpx.get(f"{server.url}/api/status").json()["recorder"]["free_bytes"] > 0
         answer = httpx.get(f"{server.url}{newest['url']}", timeout=60)
     finally:
         server.stop()

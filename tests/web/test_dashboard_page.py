@@ -244,3 +244,23 @@ def test_frozen_plots_hold_still_and_read_out_under_the_cursor_over_the_chosen_w
     time.sleep(1.5)
     assert not all(np.array_equal(b, a) for b, a in zip(before, voltage_plots(page), strict=True)), "still frozen"
     page.close()
+
+
+def test_the_recordings_tab_lists_the_runs_with_their_length_and_size_and_downloads_one(chromium, served):
+    # Recordings (about 50 MB a minute) could be reached only with curl: no list, no size, no warning.
+    import zipfile
+
+    page = open_dashboard(chromium, served.dashboard_url)
+    page.get_by_role("tab", name="Recordings").click()
+    listing = page.locator(".cpgbot-recordings")
+    listing.get_by_role("link", name="zip").first.wait_for(timeout=30_000)
+    text = listing.inner_text()
+    name = httpx.get(f"{served.url}/api/recordings").json()[0]["name"]
+    assert name in text and re.search(r"\d+ s\b", text) and "MB" in text, text
+    assert re.search(r"free on the server's disk, about \d+ min more at the newest one's rate", text), text
+    with page.expect_download(timeout=60_000) as saved:
+        listing.get_by_role("link", name="zip").first.click()
+    assert saved.value.suggested_filename == f"{name}.zip"
+    with zipfile.ZipFile(saved.value.path()) as archive:
+        assert "meta.json" in archive.namelist()
+    page.close()
