@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Protocol
 
 from server.loop.publisher import Subscription
@@ -65,3 +66,10 @@ class RuntimeHandle(Protocol):
     def close(self) -> None:
         """Motors to zero, then stop everything and release the robot."""
         ...
+
+
+def numbered_after(events: Sequence[dict], after: int) -> list[dict]:
+    """The events (oldest first, ``id`` increasing) numbered above ``after``: ``events_since`` of both handles."""
+    if not events or events[-1]["id"] <= after:
+        return []  # the usual answer to a stream asking every frame, without a pass over the events
+    return [event for event in list(events) if event["id"] > after]

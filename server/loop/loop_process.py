@@ -27,6 +27,7 @@ from multiprocessing import shared_memory
 import numpy as np
 
 from server.loop.config import EVENTS_KEPT, LoopConfig
+from server.loop.handle import numbered_after
 from server.loop.publisher import Frame, Publisher, Subscription
 from server.loop.scheduling import exit_with_parent, keep_off_cpu, protect_from_oom, realtime_priority
 from server.loop.states import Command, LoopState
@@ -369,9 +370,7 @@ class LoopProcess:
 
     def events_since(self, after: int = 0) -> list[dict]:
         with self._events_lock:
-            if not self._events or self._events[-1]["id"] <= after:
-                return []
-            return [event for event in self._events if event["id"] > after]
+            return numbered_after(self._events, after)
 
     def _dead(self) -> bool:
         return self._death is not None

@@ -32,6 +32,7 @@ from hardware.robot import Fault, Robot, RobotFault
 from hardware.safety import SafetyFault, SafetyLimits, SafetyMonitor
 from hardware.simulated import SimulatedRobot
 from server.loop.config import EVENTS_KEPT, SPIN_US
+from server.loop.handle import numbered_after
 from server.loop.lateness import LatenessStats
 from server.loop.publisher import Frame, Publisher, Subscription
 from server.loop.recorder import Recorder
@@ -388,10 +389,7 @@ class Runtime:
 
     def events_since(self, after: int = 0) -> list[dict]:
         """The operator's actions and the faults numbered above ``after`` (of the last EVENTS_KEPT), oldest first."""
-        events = self.events
-        if not events or events[-1]["id"] <= after:
-            return []  # the usual answer to a stream asking every frame, without a pass over the deque
-        return [event for event in list(events) if event["id"] > after]
+        return numbered_after(self.events, after)
 
     def close(self) -> None:
         """Stop the motors and the loop, close the recorder and the robot."""

@@ -199,7 +199,7 @@ async def _send_frames(websocket: WebSocket, rate: float, sending: asyncio.Lock)
     loop = asyncio.get_running_loop()
     next_time = loop.time()
     spikes: set[int] = set()
-    seen = max((event["id"] for event in runtime.events_since(0)), default=0)  # a new client: from now on
+    seen = (runtime.events_since(0) or [{"id": 0}])[-1]["id"]  # a new client: from the newest event on
     try:
         while True:
             next_time += period
