@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import base64
 import html
-import json
 import queue
 import threading
 import time
@@ -28,6 +27,7 @@ from server.credentials import DOWNLOAD_S, UPLOAD_S, issue
 from web import plots
 from web.access import DashboardAccess, install, login_needed
 from web.client import STREAM_RATE_HZ, ApiClient, ApiError, LiveState, NetworkInfo, StateStream
+from web.page import page_html, title_html
 from web.recordings import recordings_html, recordings_key
 from web.robot_scene import RobotScene
 from web.threads import StoppableThread
@@ -240,17 +240,6 @@ def _placeholder(options: dict) -> tuple[np.ndarray, ...]:
     return (np.array([-1.0, 0.0]),) + tuple(np.zeros(2) for _ in options["series"][1:])
 
 
-def _title_html(title: str) -> str:
-    """An element that sets the browser tab's title when the page shows it.
-
-    viser's page is titled "Viser" and runs no inserted scripts; an inline
-    image's onload handler runs each time the element is (re)drawn.
-    """
-    handler = html.escape(f"document.title = {json.dumps(title)}", quote=True)
-    pixel = "data:image/gif;base64,R0lGODlhAQABAAAAACH5BAEAAAAALAAAAAABAAEAAAICRAEAOw=="
-    return f'<img class="cpgbot-title" alt="" src="{pixel}" style="display: none" onload="{handler}">'
-
-
 def _fault_html(fault: dict, seen: str) -> str:
     """The red banner of a fault: what, where, when, and what to do."""
     actuator = f" (actuator {fault['actuator']})" if fault.get("actuator") is not None else ""
@@ -373,7 +362,8 @@ class Dashboard:
         self._stop = threading.Event()
         self._slider_touched = 0.0
         gui = self.viser.gui
-        self.gui_title = gui.add_html(_title_html("cpgbot · connecting"))
+        self.gui_page = gui.add_html(page_html())
+        self.gui_title = gui.add_html(title_html("cpgbot · connecting"))
         self._title = ""
         self.gui_banner = gui.add_markdown(f"Connecting to the server at {self.server_url} ...")
         self.gui_fault = gui.add_html("")
@@ -727,7 +717,7 @@ class Dashboard:
     def _set_title(self, title: str) -> None:
         if title != self._title:
             self._title = title
-            self.gui_title.content = _title_html(title)
+            self.gui_title.content = title_html(title)
 
     def _show_fault(self, fault: dict | None) -> None:
         key = None if fault is None else (fault["kind"], fault["message"], fault["t_ms"])

@@ -264,3 +264,40 @@ def test_the_recordings_tab_lists_the_runs_with_their_length_and_size_and_downlo
     with zipfile.ZipFile(saved.value.path()) as archive:
         assert "meta.json" in archive.namelist()
     page.close()
+
+
+SCHEME_JS = "() => document.documentElement.getAttribute('data-mantine-color-scheme')"
+
+
+def test_a_phone_gets_a_page_in_its_colour_scheme_that_fits_its_width_and_drives_the_robot(chromium, served):
+    phone = chromium.new_context(
+        viewport={"width": 390, "height": 844}, is_mobile=True, has_touch=True, color_scheme="dark"
+    )
+    page = phone.new_page()
+    page.goto(served.dashboard_url)
+    page.get_by_text("Connected to").wait_for(timeout=60_000)
+    # The browser prefers dark: the page loaded itself dark, and its panel is dark.
+    assert "darkMode" in page.url and page.evaluate(SCHEME_JS) == "dark"
+    panel = page.get_by_role("button", name="Aversive stimulus").locator(
+        "xpath=ancestor::div[contains(@style, 'position: fixed')][1]"
+    )
+    background = panel.evaluate("e => getComputedStyle(e).backgroundColor")
+    assert sum(map(int, re.findall(r"\d+", background)[:3])) < 3 * 80, f"the panel is not dark: {background}"
+    # The control sheet and the plots use the phone's whole width, and nothing scrolls sideways.
+    assert page.evaluate("document.documentElement.scrollWidth") <= 390
+    box = panel.bounding_box()
+    assert box["x"] <= 1 and box["width"] >= 389, f"the control sheet is {box['width']:.0f} px of 390"
+    widths = page.evaluate("Array.from(document.querySelectorAll('.u-wrap')).map(e => e.getBoundingClientRect().width)")
+    assert widths and min(widths) > 330 and max(widths) <= 390, widths
+    # A tap stops and starts the robot.
+    page.get_by_role("button", name="Stop").tap()
+    page.wait_for_function("() => /State:\\s*stopped/.test(document.body.innerText)", timeout=10_000)
+    assert httpx.get(f"{served.url}/api/status").json()["state"] == "stopped"
+    page.get_by_role("button", name="Start").tap()
+    page.wait_for_function("() => /State:\\s*running/.test(document.body.innerText)", timeout=10_000)
+    # The browser switches to light: the page follows, without being asked.
+    page.emulate_media(color_scheme="light")
+    page.wait_for_url(lambda url: "darkMode" not in url, timeout=20_000)
+    page.get_by_text("Connected to").wait_for(timeout=60_000)
+    assert page.evaluate(SCHEME_JS) == "light"
+    phone.close()
