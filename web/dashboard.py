@@ -27,6 +27,7 @@ from server.credentials import DOWNLOAD_S, UPLOAD_S, issue
 from web import plots
 from web.access import DashboardAccess, install, login_needed
 from web.client import STREAM_RATE_HZ, ApiClient, ApiError, LiveState, NetworkInfo, StateStream
+from web.mocap_history import HISTORY_JOBS, NEWEST, chooser_options, chosen_job, history_markdown
 from web.page import page_html, title_html
 from web.recordings import recordings_html, recordings_key
 from web.robot_scene import RobotScene
@@ -84,6 +85,11 @@ class ApiWorker:
         self.errors: deque[tuple[float, str]] = deque(maxlen=4)
         self.lateness: deque[tuple[float, float, float, float]] = deque(maxlen=LATENESS_POINTS)
         self.mocap = MocapView()
+        #: The server's newest mocap jobs, newest first, each with its summary once done (fetched once per job).
+        self.mocap_history: list[dict] = []
+        self._summaries: dict[str, dict] = {}
+        #: The job the page shows in full; None follows the newest.
+        self.shown_job: str | None = None
         self.camera: dict | None = None  # the live camera's state; None without a camera
         self.camera_speed: deque[tuple[float, float]] = deque(maxlen=CAMERA_POINTS)
         self.camera_jpeg: bytes | None = None
@@ -203,28 +209,47 @@ class ApiWorker:
                 )
             )
 
+    def show_job(self, job_id: str | None) -> None:
+        """Show this job in full from the next poll on (None: the newest)."""
+        with self.lock:
+            self.shown_job = job_id
+
     def _poll_mocap(self) -> None:
         try:
-            jobs = self.api.request("GET", "/api/mocap", params={"limit": 1})
+            jobs = self.api.request("GET", "/api/mocap", params={"limit": HISTORY_JOBS})
         except ApiError:
             return
+        if not isinstance(jobs, list):
+            return
+        for job in jobs:
+            if job["status"] == "done" and job["id"] not in self._summaries:
+                try:
+                    self._summaries[job["id"]] = self.api.request("GET", f"/api/mocap/{job['id']}")["result"]["summary"]
+                except (ApiError, KeyError, TypeError):
+                    pass  # asked again at the next poll
+        listed = {job["id"] for job in jobs}
+        self._summaries = {job_id: s for job_id, s in self._summaries.items() if job_id in listed}
+        with self.lock:
+            self.mocap_history = [{**job, "summary": self._summaries.get(job["id"])} for job in jobs]
+            wanted = self.shown_job
         if not jobs:
             return
-        newest = jobs[0]
+        job = next((job for job in jobs if job["id"] == wanted), jobs[0])
         view = self.mocap
-        if newest["id"] == view.job_id and newest["status"] == view.status:
+        if job["id"] == view.job_id and job["status"] == view.status:
             return
         summary = images = None
-        if newest["status"] == "done":
+        if job["status"] == "done":
+            summary = self._summaries.get(job["id"])
             try:
-                job = self.api.request("GET", f"/api/mocap/{newest['id']}")
-                summary = job["result"]["summary"]
-                images = {name: self.api.get_bytes(job["result"]["files"][name]) for name in RESULT_DOWNLOADS}
-            except (ApiError, KeyError, TypeError):
+                images = {name: self.api.get_bytes(f"/api/mocap/{job['id']}/{name}") for name in RESULT_DOWNLOADS}
+            except ApiError:
                 return  # try again at the next poll
+            if summary is None:
+                return
         with self.lock:
             self.mocap = MocapView(
-                newest["id"], newest["status"], newest["filename"], newest["error"], summary, images, view.version + 1
+                job["id"], job["status"], job["filename"], job["error"], summary, images, view.version + 1
             )
 
 
@@ -467,6 +492,11 @@ class Dashboard:
             self._download_pass_at = -np.inf
         with tabs.add_tab("Motion capture"):
             self.gui_upload = gui.add_html(upload_html(self.server_url, self._upload_pass()))
+            self.gui_mocap_job = gui.add_dropdown(
+                "Show analysis", chooser_options([]), initial_value=NEWEST, hint="The job whose result shows below"
+            )
+            self.gui_mocap_history = gui.add_markdown("")
+            self._mocap_history: list[dict] = []
             self.gui_mocap = gui.add_markdown("No video analysed yet.")
             self.gui_downloads = gui.add_html("")
             self.gui_traces = gui.add_html("")
@@ -474,6 +504,9 @@ class Dashboard:
         self._mocap_version = 0
 
         self.gui_freeze.on_update(lambda _event: self._freeze(self.gui_freeze.value))
+        self.gui_mocap_job.on_update(
+            lambda _event: self.worker.show_job(chosen_job(self.gui_mocap_job.value, self._mocap_history))
+        )
         self.gui_fast_window.on_update(lambda _event: self._set_windows())
         self.gui_slow_window.on_update(lambda _event: self._set_windows())
 
@@ -649,6 +682,7 @@ class Dashboard:
             errors = [text for t, text in worker.errors if time.time() - t < ERROR_SHOWN_S]
             lateness = np.array(worker.lateness) if len(worker.lateness) > 1 else None
             mocap = worker.mocap
+            history = worker.mocap_history
             events = list(worker.events)
             recordings = worker.recordings
             camera, jpeg = worker.camera, worker.camera_jpeg
@@ -689,6 +723,7 @@ class Dashboard:
         frozen = self.gui_freeze.value
         if lateness is not None and not frozen:
             self.lateness_plot.data = plots.lateness_data(lateness)
+        self._show_mocap_history(history, mocap.job_id)
         if mocap.version != self._mocap_version:
             self._mocap_version = mocap.version
             self._show_mocap(mocap)
@@ -703,6 +738,17 @@ class Dashboard:
         if key != self._recordings_key:
             self._recordings_key = key
             self.gui_recordings.content = recordings_html(self.server_url, recordings, free_bytes, self._download_pass)
+
+    def _show_mocap_history(self, history: list[dict], shown: str | None) -> None:
+        """The job chooser's choices and the table of the newest jobs, when either changed."""
+        if history != self._mocap_history:
+            self._mocap_history = history
+            options = chooser_options(history)
+            if tuple(self.gui_mocap_job.options) != options:
+                self.gui_mocap_job.options = options  # a chosen job no longer listed falls back to the newest
+        text = history_markdown(history, shown)
+        if text != self.gui_mocap_history.content:
+            self.gui_mocap_history.content = text
 
     def _show_camera(self, camera: dict, jpeg: bytes | None, speeds: np.ndarray | None) -> None:
         for handle in (self.gui_camera, self.speed_plot, self.gui_camera_image):

@@ -165,6 +165,19 @@ def test_uploading_a_520_mb_video_shows_its_true_speed(chromium, served, walk_vi
     summary = json.loads(open(saved.value.path()).read())
     assert summary["speed_cm_per_min"] == pytest.approx(speed, abs=1e-3) and "cycle_speeds_cm_per_min" in summary
     assert page.get_by_role("link", name="tracks.csv").count() == 1
+    # A second analysis, from a script: the page shows it, and lists both with their speeds; the first can be
+    # chosen again for its figures.
+    with video.open("rb") as f:
+        answer = httpx.post(f"{served.url}/api/mocap", content=f, headers={"X-Filename": "second.mp4"}, timeout=60)
+    assert answer.status_code == 202
+    page.wait_for_function("() => /second\\.mp4: \\d+ frames/.test(document.body.innerText)", timeout=120_000)
+    history = page.get_by_role("table").filter(has_text="forward speed")
+    assert re.search(r"second\.mp4\s+\+[\d.]+ ± [\d.]+ cm/min", history.inner_text())
+    assert re.search(r"walk-520mb\.mp4\s+\+[\d.]+ ± [\d.]+ cm/min", history.inner_text())
+    page.get_by_role("combobox", name="Show analysis").click()
+    page.get_by_role("option", name=re.compile(r"walk-520mb\.mp4")).click()
+    page.wait_for_function("() => /walk-520mb\\.mp4: \\d+ frames/.test(document.body.innerText)", timeout=30_000)
+    assert float(re.search(r"Forward speed:\s*([-\d.]+)", page.inner_text("body")).group(1)) == speed
     page.close()
 
 
