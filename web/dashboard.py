@@ -46,6 +46,7 @@ LATENESS_POINTS = 240
 CAMERA_POINTS = 240  # two minutes of the camera's speed at the status poll's rate
 CAMERA_JPEG_S = 0.5  # how often the page's camera image is renewed
 EVENTS_SHOWN = 20  # the newest events in the Events tab
+EVENTS_KEPT = 200  # for the marks on the plots: two minutes of slider drags and stimuli
 
 
 class DashboardError(Exception):
@@ -95,7 +96,7 @@ class ApiWorker:
         self.camera_jpeg: bytes | None = None
         self._camera_jpeg_at = 0.0
         #: The server's events (operator actions, faults), newest last; polled, since frames stop with the robot.
-        self.events: deque[dict] = deque(maxlen=EVENTS_SHOWN)
+        self.events: deque[dict] = deque(maxlen=EVENTS_KEPT)
         self._events_after = 0
         self._sim_time_ms = -1.0
         #: GET /api/recordings (None until it answers).
@@ -653,14 +654,21 @@ class Dashboard:
 
     def _update_plots(self, fast: dict, slow: dict) -> None:
         network = self.state.network
+        with self.worker.lock:
+            events = list(self.worker.events)
+        newest = fast["t_s"][-1]
+
+        def marked(data: tuple, height: float) -> tuple:
+            return plots.with_events(data, newest, events, height)
+
         with self.viser.atomic():
             for module, plot in self.voltage_plots.items():
-                plot.data = plots.voltage_data(fast, network.module_cells(module))
-            self.chosen_plot.data = plots.voltage_data(fast, list(self._chosen_cells))
+                plot.data = marked(plots.voltage_data(fast, network.module_cells(module)), plots.EVENT_MARK_MV)
+            self.chosen_plot.data = marked(plots.voltage_data(fast, list(self._chosen_cells)), plots.EVENT_MARK_MV)
             data = plots.activity_data(slow, self._latch_cells, self._stimulus_cells)
             if len(data[0]) > 1:
-                self.activity_plot.data = data
-                self.extension_plot.data = plots.extension_data(slow)
+                self.activity_plot.data = marked(data, len(self._latch_cells) + 1.0)
+                self.extension_plot.data = marked(plots.extension_data(slow), plots.EVENT_MARK_EXTENSION)
 
     def _update_texts(self, frame: dict | None, rate: float) -> None:
         state = self.state
@@ -683,7 +691,7 @@ class Dashboard:
             lateness = np.array(worker.lateness) if len(worker.lateness) > 1 else None
             mocap = worker.mocap
             history = worker.mocap_history
-            events = list(worker.events)
+            events = list(worker.events)[-EVENTS_SHOWN:]
             recordings = worker.recordings
             camera, jpeg = worker.camera, worker.camera_jpeg
             speeds = np.array(worker.camera_speed) if len(worker.camera_speed) > 1 else None

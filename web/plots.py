@@ -51,6 +51,7 @@ def voltage_options(module: str, window_s: float = VOLTAGE_WINDOW_S) -> dict:
     series = [{"label": "t - now (s)"}] + [
         {"label": f"{module}.{c}", "stroke": CELL_COLORS[c], "width": 1.25} for c in ("E1", "E2", "I")
     ]
+    series += event_series()
     return {
         "series": tuple(series),
         "scales": voltage_scales(window_s),
@@ -74,6 +75,7 @@ def chosen_cells_options(labels: list[str], window_s: float = VOLTAGE_WINDOW_S) 
         {"label": label, "stroke": CHOSEN_COLORS[k % len(CHOSEN_COLORS)], "width": 1.25}
         for k, label in enumerate(labels)
     ]
+    series += event_series()
     return {
         "series": tuple(series),
         "scales": voltage_scales(window_s),
@@ -122,8 +124,44 @@ def marks_series(label: str, color: str, size: float) -> dict:
     }
 
 
+#: Operator actions (start, stop, reset, k_p, PWM limit, stimulus) and faults, marked on the plots of model time.
+EVENT_COLOR = "#74b816"  # lime: no module, axis or text is drawn in it, on light or dark
+FAULT_COLOR = "#e03131"
+#: Where the marks sit on the voltage plots (mV; above a spike's peak) and on the extension plot.
+EVENT_MARK_MV = 36.0
+EVENT_MARK_EXTENSION = 1.02
+
+
+def event_series() -> list[dict]:
+    """The two series every plot of model time ends with: operator actions, then faults (larger, red)."""
+    return [marks_series("operator action", EVENT_COLOR, 8.0), marks_series("fault", FAULT_COLOR, 12.0)]
+
+
+def with_events(data: tuple[np.ndarray, ...], t_newest_s: float, events: list[dict], height: float) -> tuple:
+    """``data`` (x in s before the newest frame, then its series) with the events in its window added as marks
+    at ``height``: two more series (operator actions, faults), NaN at the data's times and the data's series NaN
+    at the events' (uPlot draws every series over one x, which must rise)."""
+    x = data[0]
+    times = np.array([e.get("t_ms", np.nan) / 1000.0 - t_newest_s for e in events], float)
+    faults = np.array([e.get("kind") == "fault" for e in events], bool)
+    inside = np.isfinite(times) & (times >= (x[0] if len(x) else 0.0)) & (times <= 0.0)
+    times, faults = times[inside], faults[inside]
+    n, m = len(x), len(times)
+    nothing = np.full(n, np.nan)
+    marks = np.full(m, height)
+    columns = [np.concatenate([x, times])]
+    columns += [np.concatenate([np.asarray(series, float), np.full(m, np.nan)]) for series in data[1:]]
+    columns += [
+        np.concatenate([nothing, np.where(faults, np.nan, marks)]),
+        np.concatenate([nothing, np.where(faults, marks, np.nan)]),
+    ]
+    order = np.argsort(columns[0], kind="stable")
+    return tuple(column[order] for column in columns)
+
+
 def activity_options(modules: list[str], window_s: float = SLOW_WINDOW_S) -> dict:
-    """A spike raster: one row per module (named on the axis, the first at the top), stimuli above them."""
+    """A spike raster: one row per module (named on the axis, the first at the top), stimuli above them, then
+    the operator's actions and faults."""
     n = len(modules)
     forward = [m for m in modules if not m.startswith("r")]
     reverse = [m for m in modules if m.startswith("r")]
@@ -134,9 +172,10 @@ def activity_options(modules: list[str], window_s: float = SLOW_WINDOW_S) -> dic
         {"label": "t - now (s)"},
         *(marks_series(m, colors[m], 5.0) for m in modules),
         marks_series("stimulus", STIMULUS_COLOR, 10.0),
+        *event_series(),
     ]
-    rows = tuple(float(k) for k in range(n + 1))
-    names = tuple(reversed(modules)) + ("stimulus",)
+    rows = tuple(float(k) for k in range(n + 2))
+    names = tuple(reversed(modules)) + ("stimulus", "events")
     x_axis, y_axis = axes("", 72)
     y_axis = {k: v for k, v in y_axis.items() if k != "label"} | {"splits": rows, "values": names}
     return {
@@ -148,7 +187,7 @@ def activity_options(modules: list[str], window_s: float = SLOW_WINDOW_S) -> dic
 
 
 def activity_scales(n_modules: int, window_s: float) -> dict:
-    return x_scale(window_s) | {"y": {"range": (-0.6, n_modules + 0.6)}}
+    return x_scale(window_s) | {"y": {"range": (-0.6, n_modules + 1.6)}}
 
 
 def block_reduce(rows: dict, max_points: int = MAX_POINTS) -> tuple[np.ndarray, int]:
@@ -180,13 +219,14 @@ def activity_data(rows: dict, module_cells: list[list[int]], stimulus_cells: lis
 
 
 def extension_scales(window_s: float) -> dict:
-    return x_scale(window_s) | {"y": {"range": (-0.05, 1.05)}}
+    return x_scale(window_s) | {"y": {"range": (-0.05, 1.07)}}
 
 
 def extension_options(window_s: float = SLOW_WINDOW_S) -> dict:
     series = [{"label": "t - now (s)"}] + [
         {"label": f"z{i + 1}", "stroke": ACTUATOR_COLORS[i], "width": 1.5} for i in range(4)
     ]
+    series += event_series()
     return {
         "series": tuple(series),
         "scales": extension_scales(window_s),

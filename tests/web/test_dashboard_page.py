@@ -125,6 +125,12 @@ def test_the_events_tab_lists_what_anyone_did_to_the_robot(chromium, served):
             break
         time.sleep(0.2)
     assert what.index("start") < what.index("stop") < what.index("k_p set to 135 pA"), what
+    # ... and each is a mark on the plots, at its model time: the raster's events row has them.
+    page.get_by_role("tab", name="Network").click()
+    time.sleep(1.5)
+    raster = png_pixels(base64.b64decode(page.evaluate(RASTER_JS).split(",", 1)[1])).astype(int)
+    lime = np.array([int(plots.EVENT_COLOR[k : k + 2], 16) for k in (1, 3, 5)])
+    assert (np.abs(raster[:, :, ::-1] - lime).max(axis=2) < 30).sum() > 4 * 20, "the actions are not marked"
     page.close()
 
 

@@ -75,11 +75,37 @@ def test_the_raster_marks_each_stimulus_above_the_modules():
 def test_the_raster_names_its_rows_and_gives_forward_and_reverse_modules_their_own_colours():
     options = plots.activity_options(MODULES)
     y_axis = options["axes"][1]
-    assert y_axis["values"] == ("rD", "rC", "rB", "rA", "D", "C", "B", "A", "stimulus")
-    assert y_axis["splits"] == tuple(float(k) for k in range(9))  # one label per row, no numbers
+    assert y_axis["values"] == ("rD", "rC", "rB", "rA", "D", "C", "B", "A", "stimulus", "events")
+    assert y_axis["splits"] == tuple(float(k) for k in range(10))  # one label per row, no numbers
     colors = [series["points"]["fill"] for series in options["series"][1:9]]
     assert len(set(colors)) == 8  # A and rA no longer alike
-    assert [series["label"] for series in options["series"][1:]] == [*MODULES, "stimulus"]
+    labels = [series["label"] for series in options["series"][1:]]
+    assert labels == [*MODULES, "stimulus", "operator action", "fault"]
+
+
+def test_operator_actions_and_faults_are_marked_where_they_happened_on_every_plot_of_model_time():
+    rows, cells = _raster_history(500, lambda k: [])  # frames every 10 ms: the newest at 4.99 s
+    events = [
+        {"id": 1, "kind": "start", "t_ms": 0.0},  # at the first frame
+        {"id": 2, "kind": "k_p", "t_ms": 1500.0, "k_p_pA": 120.0},
+        {"id": 3, "kind": "fault", "t_ms": 3000.0, "fault": {"kind": "watchdog"}},
+        {"id": 4, "kind": "stimulus", "t_ms": 9000.0},  # after the newest frame (a newer server's): not drawn
+    ]
+    for data, height in (
+        (plots.activity_data(rows, cells, [24]), 9.0),
+        (plots.voltage_data(rows, [0, 1, 2]), plots.EVENT_MARK_MV),
+        (plots.extension_data(rows), plots.EVENT_MARK_EXTENSION),
+    ):
+        x, *series = plots.with_events(data, rows["t_s"][-1], events, height)
+        assert np.all(np.diff(x) >= 0)  # uPlot needs a rising x
+        assert len(series) == len(data) - 1 + 2 and all(len(column) == len(x) for column in series)
+        operator, fault = np.array(series[-2]), np.array(series[-1])
+        assert x[np.isfinite(operator)] == pytest.approx([-4.99, -3.49])  # the start and the k_p change
+        assert x[np.isfinite(fault)] == pytest.approx([-1.99]) and fault[np.isfinite(fault)][0] == height
+        kept = np.array(series[0])
+        assert np.isfinite(kept).sum() == np.isfinite(np.asarray(data[1], float)).sum()  # the data untouched
+    options = [plots.voltage_options("A"), plots.chosen_cells_options(["ext1"]), plots.extension_options()]
+    assert all([s["label"] for s in o["series"][-2:]] == ["operator action", "fault"] for o in options)
 
 
 def test_lateness_is_plotted_on_a_log_scale_that_keeps_p50_visible_under_a_large_max():
@@ -192,7 +218,7 @@ def test_the_cells_no_module_plot_shows_can_be_chosen_and_start_with_the_stimulu
     chosen = plots.default_chosen_cells(labels)
     assert chosen == ["aversive", "aversive_r", "ext1"]  # the neuron the button drives, and a muscle cell
     options = plots.chosen_cells_options(chosen)
-    assert [series["label"] for series in options["series"][1:]] == chosen
+    assert [series["label"] for series in options["series"][1:-2]] == chosen
     history = History(n_cells=len(labels))
     for k in range(10):
         history.append(
