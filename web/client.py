@@ -124,6 +124,18 @@ class History:
         self.efforts[k] = frame["efforts"]
         self.count += 1
 
+    def extend(self, t_s, v, spiked, positions, efforts) -> None:
+        """Append many frames at once, given as columns (frames first); past ``capacity`` the oldest go."""
+        n = len(t_s)
+        if n > self.capacity:  # only the newest ``capacity`` would survive
+            t_s, v, spiked, positions, efforts = (a[n - self.capacity :] for a in (t_s, v, spiked, positions, efforts))
+            self.count += n - self.capacity
+            n = self.capacity
+        rows = np.arange(self.count, self.count + n) % self.capacity
+        self.t_s[rows], self.v[rows], self.spiked[rows] = t_s, v, spiked
+        self.positions[rows], self.efforts[rows] = positions, efforts
+        self.count += n
+
     def last(self, n: int) -> dict[str, np.ndarray]:
         """Copies of the newest ``n`` rows (fewer while filling), oldest first."""
         n = min(n, self.count, self.capacity)

@@ -30,6 +30,7 @@ from web.client import STREAM_RATE_HZ, ApiClient, ApiError, LiveState, NetworkIn
 from web.mocap_history import HISTORY_JOBS, NEWEST, chooser_options, chosen_job, history_markdown
 from web.page import page_html, title_html
 from web.recordings import recordings_html, recordings_key
+from web.replay import SPEEDS, ReplayPlayer, ReplayView
 from web.robot_scene import RobotScene
 from web.threads import StoppableThread
 from web.upload import upload_html
@@ -46,6 +47,8 @@ LATENESS_POINTS = 240
 CAMERA_POINTS = 240  # two minutes of the camera's speed at the status poll's rate
 CAMERA_JPEG_S = 0.5  # how often the page's camera image is renewed
 EVENTS_SHOWN = 20  # the newest events in the Events tab
+#: The replay chooser's first choice: the live robot.
+LIVE = "live (no replay)"
 EVENTS_KEPT = 200  # for the marks on the plots: two minutes of slider drags and stimuli
 
 
@@ -323,6 +326,16 @@ def clients_line(pages: int, clients: dict | None, delays_ms: np.ndarray | None)
     return " · ".join(parts)
 
 
+def replay_banner(replay: ReplayView) -> str:
+    """The replay in words: which recording, where, how; that the controls still drive the live robot."""
+    how = f"playing at {replay.speed:g}x" if replay.playing else "paused"
+    error = f" · ⚠ {html.escape(replay.error)}" if replay.error else ""
+    return (
+        f"▶ **Replay** of {html.escape(replay.name or '')} at {replay.cursor_s:.1f} s of {replay.duration_s:.1f} s"
+        f" ({how}){error}: the plots and the 3D view show the recording; the controls still drive the live robot"
+    )
+
+
 def event_line(event: dict) -> str:
     """One event in words (markdown): wall clock, model time, what happened."""
     when = time.strftime("%H:%M:%S", time.localtime(event["unix_s"])) if event.get("unix_s") else "?"
@@ -396,6 +409,7 @@ class Dashboard:
         self._fault_key: tuple | None = None
         self.stream: StateStream | None = None
         self.state: LiveState | None = None
+        self.player: ReplayPlayer | None = None
 
     # --- building the page ------------------------------------------------------------------
 
@@ -440,6 +454,19 @@ class Dashboard:
                 [f"{w:g}" for w in plots.SLOW_WINDOWS_S],
                 initial_value=f"{plots.SLOW_WINDOW_S:g}",
             )
+        # Replay draws a recording in the same plots and 3D view; the controls above still drive the live robot.
+        with gui.add_folder("Replay", expand_by_default=False):
+            self.gui_replay_pick = gui.add_dropdown(
+                "Recording", (LIVE,), initial_value=LIVE, hint="A recording to replay in the plots and the 3D view"
+            )
+            self.gui_replay_time = gui.add_slider(
+                "Time (s)", min=0.0, max=1.0, step=0.1, initial_value=0.0, disabled=True, hint="Drag to move"
+            )
+            self.gui_replay_run = gui.add_button_group("Replay", ("Play", "Pause"))  # without a recording: nothing
+            self.gui_replay_speed = gui.add_dropdown("Speed", tuple(f"{x:g}x" for x in SPEEDS), initial_value="1x")
+            self.gui_replay_line = gui.add_markdown("")
+            self._replay_names: tuple[str, ...] = ()
+            self._replay_touched = 0.0
         tabs = gui.add_tab_group()
         with tabs.add_tab("Network"):
             options = plots.activity_options(network.modules)
@@ -505,6 +532,19 @@ class Dashboard:
         self._mocap_version = 0
 
         self.gui_freeze.on_update(lambda _event: self._freeze(self.gui_freeze.value))
+        self.gui_replay_pick.on_update(lambda _event: self._pick_replay(self.gui_replay_pick.value))
+        self.gui_replay_speed.on_update(lambda _event: self.player.set_speed(float(self.gui_replay_speed.value[:-1])))
+
+        @self.gui_replay_time.on_update
+        def _(event: viser.GuiEvent) -> None:
+            if event.client is not None:  # a person dragged it, not the cursor's own progress
+                self._replay_touched = time.monotonic()
+                self.player.seek(float(self.gui_replay_time.value))
+
+        @self.gui_replay_run.on_click
+        def _(event: viser.GuiEvent) -> None:
+            (self.player.play if self.gui_replay_run.value == "Play" else self.player.pause)()
+
         self.gui_mocap_job.on_update(
             lambda _event: self.worker.show_job(chosen_job(self.gui_mocap_job.value, self._mocap_history))
         )
@@ -551,10 +591,13 @@ class Dashboard:
         if network is None:
             return
         self.state = LiveState(network)
+        self.player = ReplayPlayer(ApiClient(self.server_url, self.token, timeout_s=30.0), network)
         self._build(network)
+        self._set_windows()
         self.stream = StateStream(self.server_url, self.token, self.state, on_reply=self._on_reply)
         self.stream.start()
         self.worker.start()
+        self.player.start()
         period = 1.0 / SCENE_HZ
         tick, next_time = 0, time.monotonic()
         last_seq, rate_count, rate_t, rate = None, 0, time.monotonic(), 0.0
@@ -563,14 +606,22 @@ class Dashboard:
                 next_time += period
                 self._stop.wait(max(0.0, next_time - time.monotonic()))
                 tick += 1
+                replaying = self.player.active
                 with self.state.lock:
                     frame = self.state.frame
                     received = self.state.frames_received
-                    plot_rows = self._plot_rows() if tick % PLOT_EVERY == 0 else None
+                    if not replaying:
+                        plot_rows = self._plot_rows(self.state.history) if tick % PLOT_EVERY == 0 else None
+                if replaying:  # the plots and the 3D view show the recording; the texts stay the live robot's
+                    with self.player.lock:
+                        shown = self.player.frame
+                        plot_rows = self._plot_rows(self.player.history) if tick % PLOT_EVERY == 0 else None
+                else:
+                    shown = frame
                 try:
-                    if frame is not None and frame["seq"] != last_seq:
-                        last_seq = frame["seq"]
-                        self.scene.update(frame["positions"], frame["efforts"], frame.get("markers_cm"))
+                    if shown is not None and (replaying, shown["seq"]) != last_seq:
+                        last_seq = (replaying, shown["seq"])
+                        self.scene.update(shown["positions"], shown["efforts"], shown.get("markers_cm"))
                     if plot_rows is not None:
                         self._update_plots(*plot_rows)
                     if tick % TEXT_EVERY == 0:
@@ -586,6 +637,7 @@ class Dashboard:
         finally:
             self.stream.stop()
             self.worker.stop()
+            self.player.stop()
 
     def stop(self) -> None:
         self._stop.set()
@@ -617,8 +669,8 @@ class Dashboard:
         self.viser.stop()
         self.api.close()
 
-    def _plot_rows(self) -> tuple[dict, dict] | None:
-        history = self.state.history
+    def _plot_rows(self, history) -> tuple[dict, dict] | None:
+        """The voltage window's and the raster window's newest rows of ``history`` (None while frozen)."""
         if history.count < 2 or self.gui_freeze.value:
             return None
         fast = history.last(int(float(self.gui_fast_window.value) * STREAM_RATE_HZ))
@@ -644,6 +696,7 @@ class Dashboard:
                 plot.scales = plots.voltage_scales(fast)
             self.activity_plot.scales = plots.activity_scales(len(self.state.network.modules), slow)
             self.extension_plot.scales = plots.extension_scales(slow)
+        self.player.window_s = slow
 
     def _choose_cells(self) -> None:
         """A cell picked in a dropdown: the plot's series are renamed and its data follow from the next frame."""
@@ -654,8 +707,12 @@ class Dashboard:
 
     def _update_plots(self, fast: dict, slow: dict) -> None:
         network = self.state.network
-        with self.worker.lock:
-            events = list(self.worker.events)
+        if self.player.active:
+            with self.player.lock:
+                events = list(self.player.events)
+        else:
+            with self.worker.lock:
+                events = list(self.worker.events)
         newest = fast["t_s"][-1]
 
         def marked(data: tuple, height: float) -> tuple:
@@ -676,9 +733,13 @@ class Dashboard:
             connected, since, reason = state.connected, state.disconnected_since, state.last_error
             fresh = frame is not None and time.monotonic() - state.frame_time < FRESH_FRAME_S
             delays = np.array(state.delays_ms) if fresh and state.delays_ms else None
+        replay = self.player.view()
         if connected:
             t = frame["t_ms"] / 1000.0 if frame else 0.0
-            self.gui_banner.content = f"● Connected to {self.server_url} · {rate:.0f} frames/s · model time {t:.1f} s"
+            live = f"Connected to {self.server_url} · {rate:.0f} frames/s · model time {t:.1f} s"
+            self.gui_banner.content = (
+                f"● {live}" if replay.name is None else f"{replay_banner(replay)}\n\n● Live: {live}"
+            )
         else:
             when = time.strftime("%H:%M:%S", time.localtime(since)) if since else "?"
             self.gui_banner.content = (
@@ -726,6 +787,7 @@ class Dashboard:
             if text != self.gui_events.content:
                 self.gui_events.content = text
         self._show_recordings(recordings, ((status or {}).get("recorder") or {}).get("free_bytes"))
+        self._show_replay(recordings, replay)
         if status is not None:
             self.gui_clients.content = clients_line(len(self.viser.get_clients()), status.get("clients"), delays)
         frozen = self.gui_freeze.value
@@ -746,6 +808,38 @@ class Dashboard:
         if key != self._recordings_key:
             self._recordings_key = key
             self.gui_recordings.content = recordings_html(self.server_url, recordings, free_bytes, self._download_pass)
+
+    def _pick_replay(self, choice: str) -> None:
+        """A recording chosen for replay (or live again)."""
+        with self.worker.lock:
+            listed = {r["name"]: r for r in self.worker.recordings or []}
+        if choice not in listed:
+            self.player.close()
+            self.gui_replay_time.disabled = True
+            return
+        duration = listed[choice].get("duration_s") or 0.0
+        self.player.open(choice, duration)
+        self.gui_replay_time.max = max(duration, 0.1)
+        self.gui_replay_time.value = self.player.view().cursor_s
+        self.gui_replay_time.disabled = False
+
+    def _show_replay(self, recordings: list[dict] | None, replay: ReplayView) -> None:
+        """The replay chooser's recordings, the scrubber at the cursor, and the replay's state in words."""
+        names = tuple(r["name"] for r in recordings or [] if not r.get("damaged") and r.get("duration_s"))
+        if names != self._replay_names:
+            self._replay_names = names
+            self.gui_replay_pick.options = (LIVE, *names)  # a recording gone: back to live (on_update)
+        if replay.name is None:
+            self.gui_replay_line.content = "Choose a recording to replay it in the plots and the 3D view."
+            return
+        for r in recordings or []:
+            if r["name"] == replay.name and r.get("duration_s"):
+                self.player.set_duration(r["duration_s"])  # the recording being written grows
+                if self.gui_replay_time.max != max(r["duration_s"], 0.1):
+                    self.gui_replay_time.max = max(r["duration_s"], 0.1)
+        if time.monotonic() - self._replay_touched > 1.0:
+            self.gui_replay_time.value = round(replay.cursor_s, 1)
+        self.gui_replay_line.content = ""  # the banner at the top says it, where it cannot be missed
 
     def _show_mocap_history(self, history: list[dict], shown: str | None) -> None:
         """The job chooser's choices and the table of the newest jobs, when either changed."""

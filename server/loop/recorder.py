@@ -197,12 +197,19 @@ def read_recording(folder: Path) -> tuple[pd.DataFrame, list[dict], dict]:
     files = sorted((folder / "segments").glob("[0-9]*.parquet"))
     rows = pd.concat([pd.read_parquet(f) for f in files], ignore_index=True) if files else pd.DataFrame(
         columns=meta["columns"])  # fmt: skip
+    return rows, read_events(folder), meta
+
+
+def read_events(folder: Path) -> list[dict]:
+    """A recording's events (events.jsonl), oldest first; a torn last line is left out."""
+    try:
+        lines = (Path(folder) / "events.jsonl").read_text().splitlines()
+    except FileNotFoundError:
+        return []
     events = []
-    events_file = folder / "events.jsonl"
-    if events_file.exists():
-        for line in events_file.read_text().splitlines():
-            try:
-                events.append(json.loads(line))
-            except json.JSONDecodeError:
-                break
-    return rows, events, meta
+    for line in lines:
+        try:
+            events.append(json.loads(line))
+        except json.JSONDecodeError:
+            break
+    return events

@@ -7,11 +7,14 @@ import json
 import zipfile
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Annotated
 
-from fastapi import APIRouter, HTTPException, status
+from fastapi import APIRouter, HTTPException, Query, Response, status
 from fastapi.responses import StreamingResponse
 
 from server.deps import DownloadAuthorized, ReadAuthorized, SettingsDep
+from server.loop.recorder import read_events
+from server.recording_frames import FRAME_MS_DEFAULT, RecordingUnreadable, ReplayError, read_frames
 
 router = APIRouter(prefix="/api/recordings", tags=["recordings"])
 
@@ -20,6 +23,14 @@ def _folders(root: Path | None) -> list[Path]:
     if root is None or not root.exists():
         return []
     return sorted(p for p in root.iterdir() if p.is_dir() and ((p / "meta.json").exists() or (p / "segments").is_dir()))
+
+
+def _folder(name: str, settings) -> Path:
+    """The recording called ``name`` (a folder listed, never a path built from the name); 404 otherwise."""
+    folders = {p.name: p for p in _folders(settings.record_dir)}
+    if name not in folders:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"no recording {name!r}")
+    return folders[name]
 
 
 def _meta(folder: Path) -> tuple[dict, str | None]:
@@ -117,11 +128,42 @@ def _zip_stream(folder: Path) -> Iterator[bytes]:
 def download(name: str, settings: SettingsDep) -> StreamingResponse:
     """A recording as a zip (meta.json, events.jsonl, segments/*.parquet); with reads protected, the token or the
     dashboard's download pass (``?pass=``) opens it."""
-    folders = {p.name: p for p in _folders(settings.record_dir)}
-    if name not in folders:
-        raise HTTPException(status.HTTP_404_NOT_FOUND, f"no recording {name!r}")
+    folder = _folder(name, settings)
     return StreamingResponse(
-        _zip_stream(folders[name]),
+        _zip_stream(folder),
         media_type="application/zip",
         headers={"Content-Disposition": f'attachment; filename="{name}.zip"'},
     )
+
+
+@router.get(
+    "/{name}/frames",
+    dependencies=[ReadAuthorized],
+    response_class=Response,
+    responses={200: {"content": {"application/x-npz": {}}, "description": "an .npz archive of the frames"}},
+)
+def frames(
+    name: str,
+    settings: SettingsDep,
+    to_s: Annotated[float, Query(gt=0, description="end (s after the recording's first step)")],
+    from_s: Annotated[float, Query(ge=0, description="start (s after the recording's first step)")] = 0.0,
+    frame_ms: Annotated[float, Query(gt=0, description="spacing of the frames (ms)")] = FRAME_MS_DEFAULT,
+) -> Response:
+    """A stretch of the recording (at most 300 s) as frames, for replay: an ``.npz`` of ``labels``, ``start_ms``,
+    ``t_ms``, ``v_mV`` (frames, cells), ``spiked`` (frames, cells: any spike since the previous frame), ``z``,
+    ``effort`` (frames, 4), ``x_cm`` and ``skipped_segments``; 422 for a bad span, 409 for an unreadable
+    recording."""
+    folder = _folder(name, settings)
+    try:
+        stretch = read_frames(folder, from_s, to_s, frame_ms)
+    except RecordingUnreadable as error:
+        raise HTTPException(status.HTTP_409_CONFLICT, f"recording {name!r}: {error}") from None
+    except ReplayError as error:
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_ENTITY, str(error)) from None
+    return Response(stretch.to_npz(), media_type="application/x-npz", headers={"X-Frames": str(len(stretch.t_ms))})
+
+
+@router.get("/{name}/events", dependencies=[ReadAuthorized])
+def recording_events(name: str, settings: SettingsDep) -> list[dict]:
+    """The recording's events (events.jsonl: starts, stops, stimuli, parameter changes, faults), oldest first."""
+    return read_events(_folder(name, settings))

@@ -47,5 +47,13 @@ def test_a_download_pass_opens_a_recordings_download_and_nothing_else(tmp_path):
         assert client.get(url, params={"pass": issue(token, "download", -1)}).status_code == 401  # expired
         assert client.get(url, params={"pass": issue("another-token", "download", 60)}).status_code == 401
         assert client.get("/api/recordings", params={"pass": good}).status_code == 401  # not the list
+        for below in ("frames", "events"):  # nor the replay's reads
+            assert client.get(f"{url}/{below}", params={"pass": good, "to_s": 1}).status_code == 401
+            assert (
+                client.get(
+                    f"{url}/{below}", params={"to_s": 1}, headers={"Authorization": f"Bearer {token}"}
+                ).status_code
+                != 401
+            )
         assert client.get("/api/status", params={"pass": good}).status_code == 401
         assert client.post("/api/run", params={"pass": good}, json={"action": "stop"}).status_code == 401

@@ -5,6 +5,7 @@ import time
 import zipfile
 
 import httpx
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -23,6 +24,16 @@ def test_a_recording_is_listed_and_downloads_as_a_zip(tmp_path):
         assert newest["dt_ms"] == 0.5 and newest["bytes"] > 0 and newest["url"].endswith(newest["name"])
         assert 1.0 < newest["duration_s"] < 60.0  # the model time it covers, from the segments' footers
         assert httpx.get(f"{server.url}/api/status").json()["recorder"]["free_bytes"] > 0
+        assert httpx.post(f"{server.url}/api/stimulus", json={"kind": "aversive"}).status_code == 202
+        # For replay: a stretch as the stream's 10 ms frames, and the recording's events.
+        stretch = httpx.get(f"{server.url}{newest['url']}/frames", params={"from_s": 0.5, "to_s": 1.5})
+        bad = [
+            httpx.get(f"{server.url}{newest['url']}/frames", params=p)
+            for p in ({"from_s": 2, "to_s": 1}, {"to_s": 1000}, {"to_s": "nan"}, {"to_s": 1, "frame_ms": 0.1})
+        ]
+        unknown = httpx.get(f"{server.url}/api/recordings/nope/frames", params={"to_s": 1})
+        time.sleep(0.5)
+        events = httpx.get(f"{server.url}{newest['url']}/events").json()
         answer = httpx.get(f"{server.url}{newest['url']}", timeout=60)
     finally:
         server.stop()
@@ -35,3 +46,13 @@ def test_a_recording_is_listed_and_downloads_as_a_zip(tmp_path):
     rows = pd.read_parquet(tmp_path / "seg.parquet")
     assert {"step", "t_ms", "v:A.E1", "spike:A.E1", "z1", "effort4", "x_cm"} <= set(rows.columns)
     assert (rows["step"].diff().dropna() == 1).all()  # every step of the segment, none skipped
+    assert stretch.status_code == 200 and stretch.headers["content-type"] == "application/x-npz"
+    frames = np.load(io.BytesIO(stretch.content))
+    assert len(frames["t_ms"]) == 100 == int(stretch.headers["x-frames"])  # 1 s at 10 ms
+    assert np.allclose(np.diff(frames["t_ms"]), 10.0)
+    assert frames["v_mV"].shape == (100, len(frames["labels"])) and frames["spiked"].any()
+    assert np.isfinite(frames["x_cm"]).all() and frames["z"].shape == (100, 4)
+    assert [r.status_code for r in bad] == [422, 422, 422, 422]
+    assert "at most 300 s" in bad[1].json()["detail"] and "dt (0.5 ms)" in bad[3].json()["detail"]
+    assert unknown.status_code == 404
+    assert [e["kind"] for e in events][:2] == ["start", "stimulus"] and all("t_ms" in e for e in events)

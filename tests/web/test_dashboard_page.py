@@ -320,3 +320,47 @@ def test_a_phone_gets_a_page_in_its_colour_scheme_that_fits_its_width_and_drives
     page.get_by_text("Connected to").wait_for(timeout=60_000)
     assert page.evaluate(SCHEME_JS) == "light"
     phone.close()
+
+
+def test_a_recording_replays_in_the_plots_with_a_time_scrubber(chromium, served):
+    page = open_dashboard(chromium, served.dashboard_url)
+    while httpx.get(f"{served.url}/api/status").json()["sim_time_ms"] < 8000:
+        time.sleep(0.2)
+    httpx.post(f"{served.url}/api/run", json={"action": "stop"})  # the live plots hold still from now on
+    name = httpx.get(f"{served.url}/api/recordings").json()[0]["name"]
+    page.get_by_text("Replay", exact=True).first.click()  # the folder, folded at first
+    page.get_by_role("combobox", name="Recording").click()
+    page.get_by_role("option", name=name).click()
+    banner = re.compile(r"Replay of " + name + r" at ([\d.]+) s of ([\d.]+) s \((paused|playing at 1x)\)")
+
+    def replay_state():
+        found = banner.search(page.inner_text("body"))
+        return (float(found.group(1)), float(found.group(2)), found.group(3)) if found else None
+
+    page.wait_for_function("(re) => new RegExp(re).test(document.body.innerText)", arg=banner.pattern, timeout=15_000)
+    deadline = time.monotonic() + 15  # the recordings' list (polled every 10 s) brings the whole length
+    while replay_state()[1] < 7.0:
+        assert time.monotonic() < deadline, replay_state()
+        time.sleep(0.3)
+    page.get_by_role("button", name="Play").click()
+    page.wait_for_function("(re) => new RegExp(re).test(document.body.innerText)", arg=r"playing at 1x", timeout=10_000)
+    before, cursor_before = voltage_plots(page), replay_state()[0]
+    time.sleep(1.5)
+    after, cursor_after = voltage_plots(page), replay_state()[0]
+    assert cursor_after > cursor_before, "the cursor does not move"
+    assert any(b.shape != a.shape or np.abs(b.astype(int) - a).sum() > 0 for b, a in zip(before, after, strict=True))
+    page.get_by_role("button", name="Pause").click()
+    # The scrubber moves the replay: type a time into it.
+    scrubber = page.get_by_text("Time (s)").locator("xpath=following::input[@type='text' or not(@type)][1]")
+    scrubber.fill("2")
+    scrubber.press("Enter")
+    deadline = time.monotonic() + 10
+    while (state := replay_state())[0] != pytest.approx(2.0, abs=0.05) or state[2] != "paused":
+        assert time.monotonic() < deadline, state
+        time.sleep(0.2)
+    # Back to live.
+    page.get_by_role("combobox", name="Recording").click()
+    page.get_by_role("option", name=re.compile("live")).click()
+    page.wait_for_function("() => !/Replay of/.test(document.body.innerText)", timeout=10_000)
+    assert "Connected to" in page.inner_text("body")
+    page.close()
