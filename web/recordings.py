@@ -1,10 +1,11 @@
-"""The page's list of recordings: each with its start, length and size, a download link, and the disk's room.
+"""The page's list of recordings: each with its start, length and size, download links, and the disk's room.
 
-The links point at ``GET /api/recordings/{name}`` (a zip streamed from the
-disk) on the API server, as the browser reaches it: an API on loopback seen
-from a page on another host is the page's host (as for the upload). When
-the server has a token the links carry a download-only pass (a link cannot
-send a header), which opens those downloads and nothing else.
+The links point at ``GET /api/recordings/{name}`` (one Parquet file of
+every step, or a zip of the folder, streamed from the disk) on the API
+server, as the browser reaches it: an API on loopback seen from a page on
+another host is the page's host (as for the upload). When the server has a
+token the links carry a download-only pass (a link cannot send a header),
+which opens those downloads and nothing else.
 """
 
 from __future__ import annotations
@@ -63,15 +64,18 @@ def recordings_html(
         name = html.escape(rec["name"])
         started = rec.get("started_unix")
         when = time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(started)) if started else "?"
-        query = f"?pass={quote(download_pass)}" if download_pass else ""
-        href = html.escape(api_base.rstrip("/") + rec["url"] + query)
+        query = f"&pass={quote(download_pass)}" if download_pass else ""
+        links = " · ".join(
+            f'<a href="{html.escape(api_base.rstrip("/") + rec["url"] + "?format=" + kind + query)}" '
+            f'download="{name}.{kind}" onclick="{html.escape(_ON_CLICK)}">{kind}</a>'
+            for kind in ("parquet", "zip")
+        )
         damaged = (
             f' <span style="color: #c92a2a">damaged: {html.escape(rec["damaged"])}</span>' if rec.get("damaged") else ""
         )
         rows.append(
             f"<tr><td>{name}{damaged}</td><td>{when}</td><td>{_length(rec.get('duration_s'))}</td>"
-            f'<td>{_size(rec.get("bytes", 0))}</td><td><a href="{href}" download="{name}.zip" '
-            f'onclick="{html.escape(_ON_CLICK)}">zip</a></td></tr>'
+            f"<td>{_size(rec.get('bytes', 0))}</td><td>{links}</td></tr>"
         )
     total = sum(rec.get("bytes", 0) for rec in recordings)
     room = f"{len(recordings)} recording{'s' if len(recordings) != 1 else ''}, {_size(total)}"

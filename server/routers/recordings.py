@@ -7,7 +7,7 @@ import json
 import zipfile
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 from fastapi import APIRouter, HTTPException, Query, Response, status
 from fastapi.responses import StreamingResponse
@@ -92,13 +92,18 @@ class _Chunks(io.RawIOBase):
 
     def __init__(self) -> None:
         self._parts: list[bytes] = []
+        self._written = 0
 
     def writable(self) -> bool:
         return True
 
     def write(self, data) -> int:
         self._parts.append(bytes(data))
+        self._written += len(data)
         return len(data)
+
+    def tell(self) -> int:
+        return self._written  # the Parquet writer asks where its pages start
 
     def take(self) -> bytes:
         out = b"".join(self._parts)
@@ -124,15 +129,46 @@ def _zip_stream(folder: Path) -> Iterator[bytes]:
     yield sink.take()
 
 
+def _parquet_stream(segments: list[Path]) -> Iterator[bytes]:
+    """Every step of the segments as one Parquet file (a row group per segment), produced a segment at a time;
+    a damaged segment is left out."""
+    import pyarrow.parquet as pq
+
+    sink, writer = _Chunks(), None
+    for path in segments:
+        try:
+            table = pq.ParquetFile(path).read()
+        except Exception:  # noqa: BLE001  (a torn segment fails in any of pyarrow's ways: the rest still downloads)
+            continue
+        if writer is None:
+            writer = pq.ParquetWriter(sink, table.schema, compression="zstd")
+        if table.schema.equals(writer.schema):
+            writer.write_table(table)
+        yield sink.take()
+    if writer is not None:
+        writer.close()
+    yield sink.take()
+
+
 @router.get("/{name}", dependencies=[DownloadAuthorized])
-def download(name: str, settings: SettingsDep) -> StreamingResponse:
-    """A recording as a zip (meta.json, events.jsonl, segments/*.parquet); with reads protected, the token or the
-    dashboard's download pass (``?pass=``) opens it."""
+def download(
+    name: str,
+    settings: SettingsDep,
+    format: Annotated[Literal["zip", "parquet"], Query(description="zip: the folder; parquet: every step")] = "zip",
+) -> StreamingResponse:
+    """A recording, streamed from the disk: as a zip of its folder (meta.json, events.jsonl, segments/*.parquet),
+    or with ``format=parquet`` as one Parquet file of every step (the segments' rows, in order); with reads
+    protected, the token or the dashboard's download pass (``?pass=``) opens it."""
     folder = _folder(name, settings)
+    if format == "zip":
+        stream, media = _zip_stream(folder), "application/zip"
+    else:
+        segments = sorted((folder / "segments").glob("[0-9]*.parquet"))
+        if not segments:
+            raise HTTPException(status.HTTP_409_CONFLICT, f"recording {name!r} has no segments to put in a file")
+        stream, media = _parquet_stream(segments), "application/vnd.apache.parquet"
     return StreamingResponse(
-        _zip_stream(folder),
-        media_type="application/zip",
-        headers={"Content-Disposition": f'attachment; filename="{name}.zip"'},
+        stream, media_type=media, headers={"Content-Disposition": f'attachment; filename="{name}.{format}"'}
     )
 
 

@@ -56,3 +56,29 @@ def test_a_recording_is_listed_and_downloads_as_a_zip(tmp_path):
     assert "at most 300 s" in bad[1].json()["detail"] and "dt (0.5 ms)" in bad[3].json()["detail"]
     assert unknown.status_code == 404
     assert [e["kind"] for e in events][:2] == ["start", "stimulus"] and all("t_ms" in e for e in events)
+
+
+def test_a_recording_downloads_as_one_parquet_file_of_every_step_without_its_torn_segments(tmp_path):
+    import pyarrow.parquet as pq
+    from fastapi.testclient import TestClient
+
+    from server.app import create_app
+    from server.settings import Settings
+    from tests.server.test_recording_frames import record
+
+    folder = record(tmp_path / "recordings" / "20261217-120000")  # 6000 steps in 10 segments
+    (folder / "segments" / "000004.parquet").write_bytes(b"PAR1 torn")
+    (tmp_path / "recordings" / "20261217-130000" / "segments").mkdir(parents=True)
+    settings = Settings(data_dir=tmp_path / "data", record_dir=tmp_path / "recordings")
+    with TestClient(create_app(settings), base_url="http://127.0.0.1:8000") as client:
+        answer = client.get(f"/api/recordings/{folder.name}", params={"format": "parquet"})
+        empty = client.get("/api/recordings/20261217-130000", params={"format": "parquet"})
+        wrong = client.get(f"/api/recordings/{folder.name}", params={"format": "csv"})
+    assert answer.status_code == 200 and answer.headers["content-type"] == "application/vnd.apache.parquet"
+    assert f'filename="{folder.name}.parquet"' in answer.headers["content-disposition"]
+    (tmp_path / "all.parquet").write_bytes(answer.content)
+    steps = pq.read_table(tmp_path / "all.parquet").to_pandas()
+    assert len(steps) == 6000 - 600 and steps["step"].is_monotonic_increasing  # segment 4 (steps 2400-2999) out
+    assert set(steps["step"]) == set(range(6000)) - set(range(2400, 3000))
+    assert empty.status_code == 409 and "no segments" in empty.json()["detail"]
+    assert wrong.status_code == 422

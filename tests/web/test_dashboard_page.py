@@ -269,6 +269,8 @@ def test_the_recordings_tab_lists_the_runs_with_their_length_and_size_and_downlo
     # Recordings (about 50 MB a minute) could be reached only with curl: no list, no size, no warning.
     import zipfile
 
+    import pyarrow.parquet as pq
+
     page = open_dashboard(chromium, served.dashboard_url)
     page.get_by_role("tab", name="Recordings").click()
     listing = page.locator(".cpgbot-recordings")
@@ -282,6 +284,13 @@ def test_the_recordings_tab_lists_the_runs_with_their_length_and_size_and_downlo
     assert saved.value.suggested_filename == f"{name}.zip"
     with zipfile.ZipFile(saved.value.path()) as archive:
         assert "meta.json" in archive.namelist()
+        segments = [n for n in archive.namelist() if n.startswith("segments/")]
+    # ... or as one Parquet file of every step (its rows those of the segments the zip held, and maybe more).
+    with page.expect_download(timeout=60_000) as saved:
+        listing.get_by_role("link", name="parquet").first.click()
+    assert saved.value.suggested_filename == f"{name}.parquet"
+    steps = pq.read_table(saved.value.path(), columns=["step", "t_ms", "v:A.E1", "spike:A.E1"]).to_pandas()
+    assert len(steps) >= len(segments) * 1000 and (steps["step"].diff().dropna() == 1).all()
     page.close()
 
 

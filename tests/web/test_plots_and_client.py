@@ -253,7 +253,11 @@ def test_the_recordings_list_warns_when_the_disk_holds_less_than_half_an_hour_mo
     rec = {"name": "20261217-120000", "started_unix": 1.8e9, "duration_s": 60.0, "bytes": 50 * 2**20, "url": "/r/x"}
     roomy = recordings_html("http://robot:8000", [rec], 10 * 2**30, None)  # 10 GB at 50 MB/min: 205 min
     assert "1 min 00 s" in roomy and "50.0 MB" in roomy and "about 205 min more" in roomy and "⚠" not in roomy
-    assert 'href="http://robot:8000/r/x"' in roomy
+    assert 'href="http://robot:8000/r/x?format=parquet"' in roomy and 'href="http://robot:8000/r/x?format=zip"' in roomy
     tight = recordings_html("http://robot:8000", [rec], 500 * 2**20, "download.1.n.s")  # 10 min left
-    assert "⚠" in tight and "about 10 min more" in tight and 'href="http://robot:8000/r/x?pass=download.1.n.s"' in tight
+    assert (
+        "⚠" in tight
+        and "about 10 min more" in tight
+        and 'href="http://robot:8000/r/x?format=zip&amp;pass=download.1.n.s"' in tight
+    )
     assert "--record FOLDER" in recordings_html("http://robot:8000", [], None, None)
