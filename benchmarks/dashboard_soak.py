@@ -1,7 +1,8 @@
 """Dashboard soak: a real ``cpgbot serve`` with its dashboard open in headless Chromium for many minutes.
 
 The stimulus button is clicked every 20 s, one rendered video is uploaded
-(a third of the way in) and the recording downloaded (two thirds in). The
+(a third of the way in), the recording replayed in the page for 30 s (half
+way) and downloaded (two thirds in). The
 loop's status is sampled every second and the page's frame rate every 5 s.
 Prints the faults (there should be none), the loop's overruns and lateness,
 the page's frame rate and, last, one JSON line.
@@ -33,6 +34,20 @@ from tests.server.helpers import Server, free_port  # noqa: E402
 from tests.web.conftest import CHROMIUM, CHROMIUM_FLAGS, open_dashboard  # noqa: E402
 
 STIMULUS_EVERY_S = 20.0
+REPLAY_S = 30.0
+
+
+def start_replay(page, name: str) -> None:
+    """Replay the recording in the page, from the start of its first minute, at 1x."""
+    page.get_by_text("Replay", exact=True).first.click()
+    page.get_by_role("combobox", name="Recording").click()
+    page.get_by_role("option", name=name).click()
+    page.get_by_role("button", name="Play").click()
+
+
+def end_replay(page) -> None:
+    page.get_by_role("combobox", name="Recording").click()
+    page.get_by_role("option", name="live (no replay)").click()
 
 
 def main() -> None:
@@ -50,13 +65,14 @@ def main() -> None:
         server = Server(folder, env=env, dashboard_port=free_port())
         url = server.url
         faults, frame_rates, samples = [], [], []
-        events = {"stimuli": 0, "upload": None, "download_mb": None}
+        events = {"stimuli": 0, "upload": None, "download_mb": None, "replayed_s": None}
         try:
             with sync_playwright() as p:
                 browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_FLAGS)
                 page = open_dashboard(browser, server.dashboard_url)
                 t0 = time.monotonic()
                 next_stimulus, next_rate, uploaded, downloaded = t0 + STIMULUS_EVERY_S, t0 + 5.0, False, False
+                replay_started = replay_ended = None
                 while (now := time.monotonic()) - t0 < duration_s:
                     status = httpx.get(f"{url}/api/status", timeout=5).json()
                     samples.append(status["loop"])
@@ -81,6 +97,14 @@ def main() -> None:
                                 f"{url}/api/mocap", content=body, headers={"X-Filename": "walk.mp4"}, timeout=120
                             )
                         events["upload"] = answer.status_code
+                    if replay_started is None and now - t0 > duration_s / 2:
+                        replay_started = now
+                        start_replay(page, httpx.get(f"{url}/api/recordings").json()[0]["name"])
+                    if replay_started is not None and replay_ended is None and now - replay_started > REPLAY_S:
+                        replay_ended = now
+                        found = re.search(r"Replay of \S+ at ([\d.]+) s", page.inner_text("body"))
+                        events["replayed_s"] = float(found.group(1)) if found else None
+                        end_replay(page)
                     if not downloaded and now - t0 > 2 * duration_s / 3:
                         downloaded = True
                         listing = httpx.get(f"{url}/api/recordings").json()
@@ -110,7 +134,8 @@ def main() -> None:
         f"{args.minutes:g} min: {report['faults']} faults, {report['overruns']} overruns, "
         f"lateness p99 {report['lateness_p99_us']} us, max {report['lateness_max_us']} us; "
         f"page {report['page_frames_per_s_median']} frames/s (min {report['page_frames_per_s_min']}); "
-        f"{events['stimuli']} stimuli, upload {events['upload']}, download {events['download_mb']} MB"
+        f"{events['stimuli']} stimuli, upload {events['upload']}, replayed to {events['replayed_s']} s, "
+        f"download {events['download_mb']} MB"
     )
     print(json.dumps(report))
 

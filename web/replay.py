@@ -149,7 +149,7 @@ class ReplayPlayer:
             if self._playing and seek is None:
                 self._cursor_s = min(self._duration_s, self._cursor_s + elapsed_s * self._speed)
                 self._playing = self._cursor_s < self._duration_s
-            cursor, playing, window = self._cursor_s, self._playing, self.window_s
+            cursor, playing, window, duration = self._cursor_s, self._playing, self.window_s, self._duration_s
             fetched_to, ahead = self._fetched_to_s, FETCH_AHEAD_S * max(1.0, self._speed)
         if not opened:
             events = self.api.request("GET", f"/api/recordings/{quote(name)}/events")
@@ -165,11 +165,13 @@ class ReplayPlayer:
                     self._pending = frames
                     self._show(seek)
             return
-        if playing and fetched_to < cursor + ahead / 2:
-            frames = self._fetch(name, fetched_to, fetched_to + ahead)
+        # Never past the known length: a recording still being written has more to come there, later.
+        until = min(fetched_to + ahead, duration)
+        if playing and fetched_to < cursor + ahead / 2 and until > fetched_to:
+            frames = self._fetch(name, fetched_to, until)
             with self.lock:
                 if self._name == name and self._seek is None and self._fetched_to_s == fetched_to:
-                    self._fetched_to_s = fetched_to + ahead
+                    self._fetched_to_s = until
                     self._pending = frames if self._pending is None else _joined(self._pending, frames)
         with self.lock:
             if self._name == name:

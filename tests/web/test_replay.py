@@ -17,6 +17,7 @@ class RecordingApi:
 
     def __init__(self, folder):
         self.folder = folder
+        self.written_s = np.inf  # how much of the recording is on the disk yet
 
     def request(self, method, path, **kwargs):
         assert (method, path) == ("GET", "/api/recordings/rec/events")
@@ -26,7 +27,7 @@ class RecordingApi:
         parts = urlsplit(path)
         assert parts.path == "/api/recordings/rec/frames"
         query = {k: float(v[0]) for k, v in parse_qs(parts.query).items()}
-        return read_frames(self.folder, query["from_s"], query["to_s"]).to_npz()
+        return read_frames(self.folder, query["from_s"], min(query["to_s"], self.written_s)).to_npz()
 
 
 @pytest.fixture
@@ -82,3 +83,20 @@ def test_a_jump_reloads_the_window_before_the_cursor(player):
     assert len(rows["t_s"]) == 30 and rows["t_s"][-1] == pytest.approx(0.3)
     player.close()
     assert not player.active and player.history.count == 0
+
+
+def test_a_recording_still_being_written_replays_without_a_gap_where_it_grew(player):
+    player.api.written_s = 1.5
+    player.open("rec", 1.5)  # the list said 1.5 s: the rest is written later
+    player._tick(0.0)
+    player.play()
+    for _ in range(8):
+        player._tick(0.25)  # to the known end, and on against it
+    assert player.view().cursor_s == 1.5 and shown(player)["t_s"][-1] == pytest.approx(1.5)
+    player.api.written_s = 3.0
+    player.set_duration(3.0)  # the next list: it grew
+    player.play()
+    for _ in range(8):
+        player._tick(0.25)
+    rows = shown(player)
+    assert rows["t_s"][-1] == pytest.approx(3.0) and np.allclose(np.diff(rows["t_s"]), 0.01)  # no frame missing
