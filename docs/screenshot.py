@@ -2,8 +2,9 @@
 
     .venv/bin/python docs/screenshot.py [--settle 45]
 
-Runs on free loopback ports, lets the plots fill for ``--settle`` seconds and
-stops the server again.
+Runs on free loopback ports, lets the plots fill for ``--settle`` seconds
+(with the stimulus clicked half way, so both rings and the marks show),
+checks that the robot is running, not faulted, and stops the server again.
 """
 
 from __future__ import annotations
@@ -13,6 +14,8 @@ import sys
 import time
 from pathlib import Path
 from tempfile import TemporaryDirectory
+
+import httpx
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -33,7 +36,12 @@ def main() -> None:
         try:
             browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_FLAGS)
             page = open_dashboard(browser, server.dashboard_url)
-            time.sleep(args.settle)
+            time.sleep(args.settle / 2)
+            page.get_by_role("button", name="Aversive stimulus").click()
+            time.sleep(args.settle / 2)
+            status = httpx.get(f"{server.url}/api/status").json()
+            if status["state"] != "running":
+                raise SystemExit(f"the robot is {status['state']} ({status.get('fault')}): no picture taken")
             close = page.locator(".mantine-Notification-closeButton")  # viser's note about software WebGL
             for k in range(close.count()):
                 close.nth(k).click()

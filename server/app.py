@@ -18,6 +18,7 @@ from server.credentials import UPLOAD_HEADER
 from server.guard import RequestGuard, allowed_hosts_and_origins
 from server.jobs import JobManager
 from server.loop.handle import RuntimeHandle
+from server.offline_docs import DocsImagePolicy
 from server.routers import camera as camera_routes
 from server.routers import control, mocap, recordings, session, status, stream
 from server.settings import Settings
@@ -95,6 +96,7 @@ def create_app(settings: Settings, runtime: RuntimeHandle | None = None) -> Fast
     app.state.guard_origins = origins
     app.state.peers = PeerLog()
     app.add_middleware(CountPeers, log=app.state.peers)  # innermost: only what the guard let through
+    app.add_middleware(DocsImagePolicy)
     app.add_middleware(
         CORSMiddleware,
         allow_origins=sorted(origins),

@@ -697,6 +697,8 @@ class Dashboard:
             self.activity_plot.scales = plots.activity_scales(len(self.state.network.modules), slow)
             self.extension_plot.scales = plots.extension_scales(slow)
         self.player.window_s = slow
+        if self.player.active:  # the replay's history holds the old window: load the new one before the cursor
+            self.player.seek(self.player.view().cursor_s)
 
     def _choose_cells(self) -> None:
         """A cell picked in a dropdown: the plot's series are renamed and its data follow from the next frame."""

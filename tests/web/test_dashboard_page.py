@@ -143,6 +143,15 @@ def test_a_fault_is_loud_in_the_page_and_the_tab_title(chromium, served):
     assert re.search(r"FAULT: watchdog: .*\d+ ms", banner.inner_text())
     assert "press Reset" in banner.inner_text()
     assert page.title().startswith("⚠ cpgbot · FAULTED (watchdog)")
+    # A gain set while faulted is applied (it answered 0 and kept 150): the server holds what the page shows.
+    k_p = page.get_by_text("k_p (pA)").locator("xpath=following::input[@type='text' or not(@type)][1]")
+    k_p.fill("90")
+    k_p.press("Enter")
+    deadline = time.monotonic() + 10
+    while (status := httpx.get(f"{served.url}/api/status").json())["k_p_pA"] != 90.0:
+        assert time.monotonic() < deadline, status["k_p_pA"]
+        time.sleep(0.2)
+    assert status["state"] == "faulted"
     page.get_by_role("button", name="Reset").click()
     banner.wait_for(state="detached", timeout=10_000)
     page.wait_for_function("() => document.title === 'cpgbot · stopped'", timeout=10_000)
@@ -373,3 +382,24 @@ def test_a_recording_replays_in_the_plots_with_a_time_scrubber(chromium, served)
     page.wait_for_function("() => !/Replay of/.test(document.body.innerText)", timeout=10_000)
     assert "Connected to" in page.inner_text("body")
     page.close()
+
+
+@pytest.mark.parametrize("docs", ["/docs", "/redoc"])
+def test_the_api_docs_render_with_no_internet(chromium, served, docs):
+    # Swagger UI and ReDoc came from a CDN: on a robot offline the pages stayed blank.
+    context = chromium.new_context()
+    outside = []
+
+    def only_the_robot(route):
+        if route.request.url.startswith(served.url):
+            route.continue_()
+        else:
+            outside.append(route.request.url)
+            route.abort()
+
+    context.route("**/*", only_the_robot)
+    page = context.new_page()
+    page.goto(served.url + docs)
+    page.get_by_text("/api/status").first.wait_for(timeout=30_000)  # the routes are listed: the page rendered
+    assert "stimulus" in page.inner_text("body") and not outside, outside
+    context.close()
