@@ -104,7 +104,6 @@ class ApiWorker:
         self._sim_time_ms = -1.0
         #: GET /api/recordings (None until it answers).
         self.recordings: list[dict] | None = None
-        self._t0 = time.monotonic()
         self._thread = StoppableThread(self._run, "cpgbot-api-worker")
         self.start, self.stop = self._thread.start, self._thread.stop
 
@@ -195,18 +194,19 @@ class ApiWorker:
                 jpeg = self.api.get_bytes("/api/camera.jpg")
             except ApiError:
                 jpeg = None  # no frame yet, or the camera is lost: the state line says which
+        wall = time.time()  # the wall-clock plots' x: where an event's unix_s marks it
         with self.lock:
             self.status = status
             self.camera = camera
             self.events.extend(events)
             if camera is not None:
                 speed = camera.get("speed_cm_per_min")
-                self.camera_speed.append((now - self._t0, np.nan if speed is None else speed))
+                self.camera_speed.append((wall, np.nan if speed is None else speed))
                 if jpeg:
                     self.camera_jpeg = jpeg
             self.lateness.append(
                 (
-                    now - self._t0,
+                    wall,
                     loop.get("lateness_p50_us", 0.0),
                     loop.get("lateness_p99_us", 0.0),
                     loop.get("lateness_max_us", 0.0),
@@ -754,7 +754,8 @@ class Dashboard:
             lateness = np.array(worker.lateness) if len(worker.lateness) > 1 else None
             mocap = worker.mocap
             history = worker.mocap_history
-            events = list(worker.events)[-EVENTS_SHOWN:]
+            all_events = list(worker.events)
+            events = all_events[-EVENTS_SHOWN:]
             recordings = worker.recordings
             camera, jpeg = worker.camera, worker.camera_jpeg
             speeds = np.array(worker.camera_speed) if len(worker.camera_speed) > 1 else None
@@ -794,13 +795,16 @@ class Dashboard:
             self.gui_clients.content = clients_line(len(self.viser.get_clients()), status.get("clients"), delays)
         frozen = self.gui_freeze.value
         if lateness is not None and not frozen:
-            self.lateness_plot.data = plots.lateness_data(lateness)
+            data = plots.lateness_data(lateness)
+            self.lateness_plot.data = plots.with_events(
+                data, lateness[-1, 0], all_events, 2.0 * float(np.max(data[3])), clock="unix_s"
+            )
         self._show_mocap_history(history, mocap.job_id)
         if mocap.version != self._mocap_version:
             self._mocap_version = mocap.version
             self._show_mocap(mocap)
         if camera is not None:
-            self._show_camera(camera, jpeg, None if frozen else speeds)
+            self._show_camera(camera, jpeg, None if frozen else speeds, all_events)
 
     def _show_recordings(self, recordings: list[dict] | None, free_bytes: int | None) -> None:
         """The Recordings tab, re-sent only when the list, the free space (MB) or the download pass changed."""
@@ -854,12 +858,14 @@ class Dashboard:
         if text != self.gui_mocap_history.content:
             self.gui_mocap_history.content = text
 
-    def _show_camera(self, camera: dict, jpeg: bytes | None, speeds: np.ndarray | None) -> None:
+    def _show_camera(self, camera: dict, jpeg: bytes | None, speeds: np.ndarray | None, events: list[dict]) -> None:
         for handle in (self.gui_camera, self.speed_plot, self.gui_camera_image):
             handle.visible = True
         self.gui_camera.content = html.escape(_camera_line(camera))
         if speeds is not None:
-            self.speed_plot.data = plots.speed_data(speeds)
+            data = plots.speed_data(speeds)
+            top = float(np.nanmax(data[1])) if np.isfinite(data[1]).any() else 0.0
+            self.speed_plot.data = plots.with_events(data, speeds[-1, 0], events, top + 0.5, clock="unix_s")
         if jpeg is not None and jpeg is not self._camera_jpeg:
             self._camera_jpeg = jpeg
             self.gui_camera_image.content = _image_html(jpeg, "the live camera's last frame", "image/jpeg")

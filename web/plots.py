@@ -137,12 +137,18 @@ def event_series() -> list[dict]:
     return [marks_series("operator action", EVENT_COLOR, 8.0), marks_series("fault", FAULT_COLOR, 12.0)]
 
 
-def with_events(data: tuple[np.ndarray, ...], t_newest_s: float, events: list[dict], height: float) -> tuple:
-    """``data`` (x in s before the newest frame, then its series) with the events in its window added as marks
-    at ``height``: two more series (operator actions, faults), NaN at the data's times and the data's series NaN
-    at the events' (uPlot draws every series over one x, which must rise)."""
+def with_events(
+    data: tuple[np.ndarray, ...], t_newest_s: float, events: list[dict], height: float, clock: str = "t_ms"
+) -> tuple:
+    """``data`` (x in s before its newest point, at ``t_newest_s``, then its series) with the events in its
+    window added as marks at ``height``: two more series (operator actions, faults), NaN at the data's times and
+    the data's series NaN at the events' (uPlot draws every series over one x, which must rise).
+
+    ``clock`` is what x counts: ``t_ms`` model time (the plots of frames) or ``unix_s`` the wall clock (the
+    lateness and camera plots; the robot's clock, the dashboard's own when it runs on the robot)."""
     x = data[0]
-    times = np.array([e.get("t_ms", np.nan) / 1000.0 - t_newest_s for e in events], float)
+    scale = 1000.0 if clock == "t_ms" else 1.0
+    times = np.array([e.get(clock, np.nan) / scale - t_newest_s for e in events], float)
     faults = np.array([e.get("kind") == "fault" for e in events], bool)
     inside = np.isfinite(times) & (times >= (x[0] if len(x) else 0.0)) & (times <= 0.0)
     times, faults = times[inside], faults[inside]
@@ -250,7 +256,8 @@ def lateness_options() -> dict:
         {"label": "wall time - now (s)"},
         {"label": "p50", "stroke": "#2f9e44", "width": 1.5},
         {"label": "p99", "stroke": "#f08c00", "width": 1.5},
-        {"label": "max", "stroke": "#e03131", "width": 1},
+        {"label": "max", "stroke": "#862e9c", "width": 1},  # not the faults' red
+        *event_series(),
     )
     return {
         "series": series,
@@ -274,7 +281,7 @@ def speed_options() -> dict:
     # Marks: the speed is unknown (NaN) while the markers are lost, and a line across that gap would show a speed
     # nobody measured.
     return {
-        "series": ({"label": "wall time - now (s)"}, marks_series("forward speed", SPEED_COLOR, 3.0)),
+        "series": ({"label": "wall time - now (s)"}, marks_series("forward speed", SPEED_COLOR, 3.0), *event_series()),
         "scales": x_scale(SPEED_WINDOW_S),
         "legend": LEGEND,
         "axes": axes("cm/min", 50, "s before now (wall clock)"),

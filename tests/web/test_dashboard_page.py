@@ -143,6 +143,14 @@ def test_a_fault_is_loud_in_the_page_and_the_tab_title(chromium, served):
     assert re.search(r"FAULT: watchdog: .*\d+ ms", banner.inner_text())
     assert "press Reset" in banner.inner_text()
     assert page.title().startswith("⚠ cpgbot · FAULTED (watchdog)")
+    # The fault is a mark on the plots: here on the lateness plot, where its cause shows.
+    page.get_by_role("tab", name="Robot").click()
+    time.sleep(1.5)
+    lateness = page.locator(".uplot-container", has_text="p99").locator("canvas").first
+    pixels = png_pixels(base64.b64decode(lateness.evaluate("c => c.toDataURL('image/png')").split(",", 1)[1]))
+    red = np.array([int(plots.FAULT_COLOR[k : k + 2], 16) for k in (1, 3, 5)])
+    assert (np.abs(pixels.astype(int)[:, :, ::-1] - red).max(axis=2) < 30).sum() > 20, "the fault is not marked"
+    page.get_by_role("tab", name="Network").click()
     # A gain set while faulted is applied (it answered 0 and kept 150): the server holds what the page shows.
     k_p = page.get_by_text("k_p (pA)").locator("xpath=following::input[@type='text' or not(@type)][1]")
     k_p.fill("90")

@@ -104,7 +104,14 @@ def test_operator_actions_and_faults_are_marked_where_they_happened_on_every_plo
         assert x[np.isfinite(fault)] == pytest.approx([-1.99]) and fault[np.isfinite(fault)][0] == height
         kept = np.array(series[0])
         assert np.isfinite(kept).sum() == np.isfinite(np.asarray(data[1], float)).sum()  # the data untouched
+    # The lateness and camera plots count the wall clock: their marks come from the events' unix_s.
+    samples = np.array([[1000.0 + t, 3.0, 25.0, 600.0] for t in range(10)])
+    x, *series = plots.with_events(
+        plots.lateness_data(samples), 1009.0, [{"kind": "fault", "unix_s": 1004.5}], 1e3, "unix_s"
+    )
+    assert x[np.isfinite(series[-1])] == pytest.approx([-4.5]) and not np.isfinite(series[-2]).any()
     options = [plots.voltage_options("A"), plots.chosen_cells_options(["ext1"]), plots.extension_options()]
+    options += [plots.lateness_options(), plots.speed_options()]
     assert all([s["label"] for s in o["series"][-2:]] == ["operator action", "fault"] for o in options)
 
 
