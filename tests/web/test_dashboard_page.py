@@ -39,6 +39,7 @@ def test_page_renders_the_robot_and_live_voltages(chromium, served):
     time.sleep(2.0)
     scene = png_pixels(page.screenshot())  # the 3D view fills the page behind the panel
     assert scene.shape[0] > 200 and scene.std() > 5, "the 3D canvas is blank"
+    scene = scene[:, : int(0.7 * scene.shape[1])]  # left of the panel, whose buttons are magenta too
     magenta = (scene[:, :, 2] > 180) & (scene[:, :, 1] < 80) & (scene[:, :, 0] > 150)
     assert magenta.sum() > 50, "the robot's magenta markers are not drawn"
     before = voltage_plots(page)
@@ -411,3 +412,42 @@ def test_the_api_docs_render_with_no_internet(chromium, served, docs):
     page.get_by_text("/api/status").first.wait_for(timeout=30_000)  # the routes are listed: the page rendered
     assert "stimulus" in page.inner_text("body") and not outside, outside
     context.close()
+
+
+def test_the_view_follows_a_robot_that_walked_off_the_floor(chromium, tmp_path):
+    # After minutes of reversing the robot was at x = -25.5 cm, off the floor (-10..70) and out of the picture.
+    # Walking there takes many minutes; a recording of a robot 3 m back, replayed, puts it there at once, and the
+    # 3D view draws a replayed robot as it draws the live one.
+    from server.loop.recorder import Recorder
+    from server.loop.rows import BLOCK_ROWS, RowLayout
+
+    name = "20261201-000000"
+    layout = RowLayout(1)
+    recorder = Recorder(tmp_path / "recordings" / name, ("A.E1",), 0.5)
+    for start in range(0, 4000, BLOCK_ROWS):
+        block = np.zeros((BLOCK_ROWS, layout.width))
+        block[:, layout.step] = np.arange(start, start + BLOCK_ROWS)
+        block[:, layout.t_ms] = (block[:, layout.step] + 1) * 0.5
+        block[:, layout.z] = 0.5
+        block[:, layout.x_cm] = -300.0
+        recorder.offer(block)
+    recorder.close()
+    server = Server(tmp_path, dashboard_port=free_port())
+    try:
+        page = open_dashboard(chromium, server.dashboard_url)
+        page.get_by_text("Replay", exact=True).first.click()
+        page.get_by_role("combobox", name="Recording").click()
+        page.get_by_role("option", name=name).click()
+        page.get_by_text(f"Replay of {name}").first.wait_for(timeout=15_000)
+        close = page.locator(".mantine-Notification-closeButton")  # viser's note about software WebGL
+        for k in range(close.count()):
+            close.nth(k).click()
+        time.sleep(3.0)
+        scene = png_pixels(page.screenshot())
+        view = scene[:, : int(0.7 * scene.shape[1])]  # left of the panel, whose buttons are magenta too
+        magenta = (view[:, :, 2] > 180) & (view[:, :, 1] < 80) & (view[:, :, 0] > 150)
+        assert magenta.sum() > 50, "the robot 3 m back is out of the picture"
+        across = np.flatnonzero(magenta.any(axis=0)).mean() / scene.shape[1]
+        assert 0.25 < across < 0.65, f"the robot is at {across:.0%} of the width, not in the middle of the view"
+    finally:
+        server.stop()
