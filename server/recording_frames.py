@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from hardware.robot import N_ACTUATORS
+from server.loop.recorder import segment_files
 
 #: The longest stretch one request may ask for (s of model time): about 3.5 MB of frames at 10 ms.
 MAX_SPAN_S = 300.0
@@ -139,7 +140,7 @@ def read_frames(folder: Path, from_s: float, to_s: float, frame_ms: float = FRAM
         raise RecordingUnreadable(f"the recording's meta.json is unreadable ({type(error).__name__})") from None
     if not dt_ms <= frame_ms <= FRAME_MS_MAX:
         raise ReplayError(f"frame_ms={frame_ms:g}: between the recording's dt ({dt_ms:g} ms) and {FRAME_MS_MAX:g}")
-    timeline = _Timeline(sorted((folder / "segments").glob("[0-9]*.parquet")))
+    timeline = _Timeline(segment_files(folder))
     if timeline.first_readable() is None:
         raise RecordingUnreadable("the recording has no readable segment")
     start_ms = (

@@ -194,10 +194,15 @@ def read_recording(folder: Path) -> tuple[pd.DataFrame, list[dict], dict]:
 
     folder = Path(folder)
     meta = json.loads((folder / "meta.json").read_text())
-    files = sorted((folder / "segments").glob("[0-9]*.parquet"))
+    files = segment_files(folder)
     rows = pd.concat([pd.read_parquet(f) for f in files], ignore_index=True) if files else pd.DataFrame(
         columns=meta["columns"])  # fmt: skip
     return rows, read_events(folder), meta
+
+
+def segment_files(folder: Path) -> list[Path]:
+    """A recording's finished segments, in order (a segment being written has a hidden temporary name)."""
+    return sorted((Path(folder) / "segments").glob("[0-9]*.parquet"))
 
 
 def read_events(folder: Path) -> list[dict]:

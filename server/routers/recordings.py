@@ -13,8 +13,14 @@ from fastapi import APIRouter, HTTPException, Query, Response, status
 from fastapi.responses import StreamingResponse
 
 from server.deps import DownloadAuthorized, ReadAuthorized, SettingsDep
-from server.loop.recorder import read_events
-from server.recording_frames import FRAME_MS_DEFAULT, RecordingUnreadable, ReplayError, read_frames
+from server.loop.recorder import read_events, segment_files
+from server.recording_frames import (
+    FRAME_MS_DEFAULT,
+    RecordingUnreadable,
+    ReplayError,
+    read_frames,
+    segment_t_range_ms,
+)
 
 router = APIRouter(prefix="/api/recordings", tags=["recordings"])
 
@@ -46,19 +52,12 @@ def _meta(folder: Path) -> tuple[dict, str | None]:
 
 def _duration_s(segments: list[Path]) -> float | None:
     """Model time (s) from the first step of the first segment to the last of the last, from their footers
-    (the column statistics of ``t_ms``: no rows are read); None when they cannot be read."""
+    (the column statistics of ``t_ms``: no rows are read; cached, as the replay's are); None when they cannot be
+    read."""
     if not segments:
         return None
     try:
-        import pyarrow.parquet as pq
-
-        def t_ms_range(path: Path) -> tuple[float, float]:
-            meta = pq.read_metadata(path)
-            column = meta.schema.names.index("t_ms")
-            stats = [meta.row_group(k).column(column).statistics for k in range(meta.num_row_groups)]
-            return min(s.min for s in stats), max(s.max for s in stats)
-
-        return (t_ms_range(segments[-1])[1] - t_ms_range(segments[0])[0]) / 1000.0
+        return (segment_t_range_ms(segments[-1])[1] - segment_t_range_ms(segments[0])[0]) / 1000.0
     except (ImportError, OSError, ValueError, AttributeError, TypeError):
         return None  # no pyarrow, a damaged segment, or one without statistics
 
@@ -71,7 +70,7 @@ def recordings(settings: SettingsDep) -> list[dict]:
     for folder in _folders(settings.record_dir):
         meta, damaged = _meta(folder)
         files = [p for p in folder.rglob("*") if p.is_file()]
-        segments = sorted((folder / "segments").glob("[0-9]*.parquet"))
+        segments = segment_files(folder)
         out.append(
             {
                 "name": folder.name,
@@ -163,7 +162,7 @@ def download(
     if format == "zip":
         stream, media = _zip_stream(folder), "application/zip"
     else:
-        segments = sorted((folder / "segments").glob("[0-9]*.parquet"))
+        segments = segment_files(folder)
         if not segments:
             raise HTTPException(status.HTTP_409_CONFLICT, f"recording {name!r} has no segments to put in a file")
         stream, media = _parquet_stream(segments), "application/vnd.apache.parquet"

@@ -33,15 +33,20 @@ def voltage_plots(page) -> list[np.ndarray]:
     return [png_pixels(base64.b64decode(url.split(",", 1)[1])) for url in page.evaluate(VOLTAGE_PLOTS_JS)]
 
 
+def markers_in_view(scene: np.ndarray) -> np.ndarray:
+    """Where a page's screenshot (BGR) shows the markers' magenta in the 3D view, left of the panel (whose buttons
+    are magenta too); the columns keep their place in the whole picture."""
+    view = scene[:, : int(0.7 * scene.shape[1])]
+    return (view[:, :, 2] > 180) & (view[:, :, 1] < 80) & (view[:, :, 0] > 150)
+
+
 def test_page_renders_the_robot_and_live_voltages(chromium, served):
     page = open_dashboard(chromium, served.dashboard_url)
     page.locator("canvas").first.wait_for()
     time.sleep(2.0)
     scene = png_pixels(page.screenshot())  # the 3D view fills the page behind the panel
     assert scene.shape[0] > 200 and scene.std() > 5, "the 3D canvas is blank"
-    scene = scene[:, : int(0.7 * scene.shape[1])]  # left of the panel, whose buttons are magenta too
-    magenta = (scene[:, :, 2] > 180) & (scene[:, :, 1] < 80) & (scene[:, :, 0] > 150)
-    assert magenta.sum() > 50, "the robot's magenta markers are not drawn"
+    assert markers_in_view(scene).sum() > 50, "the robot's magenta markers are not drawn"
     before = voltage_plots(page)
     time.sleep(1.0)
     after = voltage_plots(page)
@@ -444,8 +449,7 @@ def test_the_view_follows_a_robot_that_walked_off_the_floor(chromium, tmp_path):
             close.nth(k).click()
         time.sleep(3.0)
         scene = png_pixels(page.screenshot())
-        view = scene[:, : int(0.7 * scene.shape[1])]  # left of the panel, whose buttons are magenta too
-        magenta = (view[:, :, 2] > 180) & (view[:, :, 1] < 80) & (view[:, :, 0] > 150)
+        magenta = markers_in_view(scene)
         assert magenta.sum() > 50, "the robot 3 m back is out of the picture"
         across = np.flatnonzero(magenta.any(axis=0)).mean() / scene.shape[1]
         assert 0.25 < across < 0.65, f"the robot is at {across:.0%} of the width, not in the middle of the view"
