@@ -62,6 +62,19 @@ def _duration_s(segments: list[Path]) -> float | None:
         return None  # no pyarrow, a damaged segment, or one without statistics
 
 
+def _size_bytes(folder: Path) -> int:
+    """Bytes of the recording's files. The recorder writes a segment under a temporary name and renames it: a
+    file gone between the listing and its stat is left out (it is counted under its new name, or next time)."""
+    total = 0
+    for path in folder.rglob("*"):
+        try:
+            if path.is_file():
+                total += path.stat().st_size
+        except FileNotFoundError:
+            continue
+    return total
+
+
 @router.get("", dependencies=[ReadAuthorized])
 def recordings(settings: SettingsDep) -> list[dict]:
     """Every recording: name, start time, segment count, model time covered (s), size (bytes), and ``damaged``
@@ -69,7 +82,6 @@ def recordings(settings: SettingsDep) -> list[dict]:
     out = []
     for folder in _folders(settings.record_dir):
         meta, damaged = _meta(folder)
-        files = [p for p in folder.rglob("*") if p.is_file()]
         segments = segment_files(folder)
         out.append(
             {
@@ -78,7 +90,7 @@ def recordings(settings: SettingsDep) -> list[dict]:
                 "dt_ms": meta.get("dt_ms"),
                 "segments": len(segments),
                 "duration_s": _duration_s(segments),
-                "bytes": sum(p.stat().st_size for p in files),
+                "bytes": _size_bytes(folder),
                 "damaged": damaged,
                 "url": f"/api/recordings/{folder.name}",
             }

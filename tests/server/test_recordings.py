@@ -82,3 +82,30 @@ def test_a_recording_downloads_as_one_parquet_file_of_every_step_without_its_tor
     assert set(steps["step"]) == set(range(6000)) - set(range(2400, 3000))
     assert empty.status_code == 409 and "no segments" in empty.json()["detail"]
     assert wrong.status_code == 422
+
+
+def test_the_list_survives_a_segment_renamed_while_it_counts_the_sizes(tmp_path, monkeypatch):
+    # The recorder renames each finished segment from a temporary name: the list once answered 500 when the
+    # rename fell between its listing of the files and their stat.
+    from pathlib import Path
+
+    from fastapi.testclient import TestClient
+
+    from server.app import create_app
+    from server.settings import Settings
+    from tests.server.test_recording_frames import record
+
+    folder = record(tmp_path / "recordings" / "20261217-120000")
+    (folder / "segments" / ".000099.parquet.partial").write_bytes(b"x" * 10)
+    stat = Path.stat
+
+    def renamed_meanwhile(path, **kwargs):
+        if path.name.endswith(".partial") and kwargs == {}:
+            raise FileNotFoundError(path)
+        return stat(path, **kwargs)
+
+    monkeypatch.setattr(Path, "stat", renamed_meanwhile)
+    settings = Settings(data_dir=tmp_path / "data", record_dir=tmp_path / "recordings")
+    with TestClient(create_app(settings), base_url="http://127.0.0.1:8000") as client:
+        answer = client.get("/api/recordings")
+    assert answer.status_code == 200 and answer.json()[0]["bytes"] > 0
