@@ -49,13 +49,19 @@ def served(tmp_path_factory):
     srv.stop()
 
 
+# The 3D view at half resolution. Chromium draws WebGL in software here (SwiftShader), and a moving scene at
+# 1600x1000 kept its GPU process on both cores: the page made 6 frames/s, and a click took 2-26 s with one busy
+# neighbour (measured). At half resolution it makes 10-13. A user's GPU draws the full resolution.
+DASHBOARD_QUERY = "?fixedDpr=0.5"
+
+
 def open_dashboard(browser, url, timeout_s=60):
-    """A new page on the dashboard, once it shows the live connection."""
+    """A new page on the dashboard (its 3D view at half resolution), once it shows the live connection."""
     deadline = time.monotonic() + timeout_s
     while not answers(url):  # the dashboard's process starts beside the server's and may still be coming up
         assert time.monotonic() < deadline, f"the dashboard at {url} never answered"
         time.sleep(0.3)
     page = browser.new_page(viewport={"width": 1600, "height": 1000})
-    page.goto(url)
+    page.goto(url + DASHBOARD_QUERY)
     page.get_by_text("Connected to").wait_for(timeout=timeout_s * 1000)
     return page

@@ -71,10 +71,18 @@ def test_stimulus_button_reverses_the_robot(chromium, served):
     assert shown == status["direction"] == "forward"
     cycle_s = 40.0  # the simulated robot's closed-loop gait cycle is about 35 s
     for expected in ("reverse", "forward"):
-        t0 = httpx.get(f"{served.url}/api/status").json()["sim_time_ms"]
+        seen = max((event["id"] for event in httpx.get(f"{served.url}/api/events").json()["events"]), default=0)
         page.get_by_role("button", name="Aversive stimulus").click()
-        # The gait reverses within a cycle of the stimulus; the page then shows it within 10 s (it had been
-        # asked to show it within 10 s of the click, before the server itself had to have reversed).
+        # The gait reverses within a cycle of the stimulus, counted from the model time the loop took it at (the
+        # click itself takes seconds in a software-rendered page: counting from before it failed a loaded CI run);
+        # the page then shows it within 10 s (it had been asked to show it within 10 s of the click, before the
+        # server itself had to have reversed).
+        deadline = time.monotonic() + 30
+        while not (new := httpx.get(f"{served.url}/api/events", params={"after": seen}).json()["events"]):
+            assert time.monotonic() < deadline, "the click never reached the server"
+            time.sleep(0.1)
+        assert [event["kind"] for event in new] == ["stimulus"]
+        t0 = new[0]["t_ms"]
         while (status := httpx.get(f"{served.url}/api/status").json())["direction"] != expected:
             assert status["sim_time_ms"] - t0 < cycle_s * 1000, "the server did not reverse within a gait cycle"
             time.sleep(0.1)
@@ -99,15 +107,24 @@ def test_stimulus_button_reverses_the_robot(chromium, served):
 RASTER_JS = "() => document.querySelector('.uplot-container canvas').toDataURL('image/png')"
 
 
+def server_state_after_a_click(served, state: str, within_s: float = 30.0) -> None:
+    """Wait for the server to be in ``state``: a click in a software-rendered page takes seconds to be sent."""
+    deadline = time.monotonic() + within_s
+    while httpx.get(f"{served.url}/api/status").json()["state"] != state:
+        assert time.monotonic() < deadline, f"the click never made the server {state}"
+        time.sleep(0.1)
+
+
 def test_errors_from_the_server_appear_on_the_page(chromium, served):
     page = open_dashboard(chromium, served.dashboard_url)
     page.get_by_role("button", name="Stop").click()
+    server_state_after_a_click(served, "stopped")  # then the page shows it within 10 s
     page.wait_for_function("() => /State:\\s*stopped/.test(document.body.innerText)", timeout=10_000)
     page.get_by_role("button", name="Aversive stimulus").click()  # refused while stopped: 409
     page.get_by_text(re.compile(r"stimulus: 409 the robot is stopped")).wait_for(timeout=10_000)
     page.get_by_role("button", name="Start").click()
+    server_state_after_a_click(served, "running")
     page.wait_for_function("() => /State:\\s*running/.test(document.body.innerText)", timeout=10_000)
-    assert httpx.get(f"{served.url}/api/status").json()["state"] == "running"
     # The refusal goes once the next action has gone through; it does not linger for 20 s.
     page.get_by_text(re.compile(r"stimulus: 409 the robot is stopped")).wait_for(state="detached", timeout=5_000)
     page.close()
@@ -167,9 +184,11 @@ def test_a_fault_is_loud_in_the_page_and_the_tab_title(chromium, served):
         time.sleep(0.2)
     assert status["state"] == "faulted"
     page.get_by_role("button", name="Reset").click()
+    server_state_after_a_click(served, "stopped")
     banner.wait_for(state="detached", timeout=10_000)
     page.wait_for_function("() => document.title === 'cpgbot · stopped'", timeout=10_000)
     page.get_by_role("button", name="Start").click()
+    server_state_after_a_click(served, "running")
     page.wait_for_function("() => document.title === 'cpgbot · running'", timeout=10_000)
     page.close()
 
@@ -342,9 +361,10 @@ def test_a_phone_gets_a_page_in_its_colour_scheme_that_fits_its_width_and_drives
     assert widths and min(widths) > 330 and max(widths) <= 390, widths
     # A tap stops and starts the robot.
     page.get_by_role("button", name="Stop").tap()
+    server_state_after_a_click(served, "stopped")
     page.wait_for_function("() => /State:\\s*stopped/.test(document.body.innerText)", timeout=10_000)
-    assert httpx.get(f"{served.url}/api/status").json()["state"] == "stopped"
     page.get_by_role("button", name="Start").tap()
+    server_state_after_a_click(served, "running")
     page.wait_for_function("() => /State:\\s*running/.test(document.body.innerText)", timeout=10_000)
     # The browser switches to light: the page follows, without being asked.
     page.emulate_media(color_scheme="light")
