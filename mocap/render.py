@@ -131,9 +131,11 @@ def _strings(image: np.ndarray, around_px: np.ndarray, settings: RenderSettings)
         cv2.line(image, tuple(a), tuple(b), (70, 70, 75), 1, cv2.LINE_AA, SHIFT)
 
 
-def _robot(image: np.ndarray, markers_px: np.ndarray, settings: RenderSettings) -> None:
-    # The body of hardware.geometry seen from above: the top layer's five voxels (the bottom layer lies under
-    # them). The spine rides on the rear marker, each front voxel on its front marker.
+def draw_robot(image: np.ndarray, markers_px: np.ndarray, settings: RenderSettings) -> None:
+    """Draw the robot seen from above into ``image`` (BGR), its markers at ``markers_px`` (3, 2 px: front-left,
+    front-right, rear) and its body at ``settings.px_per_cm``: the top layer's five voxels of
+    ``hardware.geometry`` (the bottom layer lies under them), then the markers."""
+    # The spine rides on the rear marker, each front voxel on its front marker.
     s = settings.px_per_cm
     front = 0.5 * (markers_px[0] + markers_px[1])
     rear = markers_px[2]
@@ -207,7 +209,7 @@ def render_video(
                     frame = base.copy()
                     if settings.hand:
                         _hand(frame, t, settings)
-                    _robot(frame, markers_px[i], settings)
+                    draw_robot(frame, markers_px[i], settings)
                     if settings.strings:
                         _strings(frame, markers_px[0], settings)
                     hidden = (

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from hardware.geometry import LAYER_XY_CM, NEUTRAL_MARKERS_CM, VOXEL_CM
-from mocap.render import RenderSettings, _robot, world_to_px
+from mocap.render import RenderSettings, draw_robot, world_to_px
 
 SETTINGS = RenderSettings()
 REAR_AT_CM = np.array([5.0, 3.0])
@@ -19,7 +19,7 @@ def _world(xy, heading_rad):
 @pytest.mark.parametrize("heading_rad", [0.0, 0.7])
 def test_the_video_shows_the_top_layer_of_the_robot_the_3d_view_draws(heading_rad):
     image = np.zeros((SETTINGS.height, SETTINGS.width, 3), np.uint8)
-    _robot(image, world_to_px(_world(NEUTRAL_MARKERS_CM, heading_rad), SETTINGS), SETTINGS)
+    draw_robot(image, world_to_px(_world(NEUTRAL_MARKERS_CM, heading_rad), SETTINGS), SETTINGS)
     body = image.max(axis=2) > 0
 
     def drawn_at(x, y):

@@ -439,34 +439,45 @@ def test_the_api_docs_render_with_no_internet(chromium, served, docs):
     context.close()
 
 
-def test_the_view_follows_a_robot_that_walked_off_the_floor(chromium, tmp_path):
-    # After minutes of reversing the robot was at x = -25.5 cm, off the floor (-10..70) and out of the picture.
-    # Walking there takes many minutes; a recording of a robot 3 m back, replayed, puts it there at once, and the
-    # 3D view draws a replayed robot as it draws the live one.
+def still_recording(folder, x_cm: float) -> str:
+    """A recording of a robot standing still at ``x_cm`` (its actuators at 0.5) for 2 s; its name."""
     from server.loop.recorder import Recorder
     from server.loop.rows import BLOCK_ROWS, RowLayout
 
     name = "20261201-000000"
     layout = RowLayout(1)
-    recorder = Recorder(tmp_path / "recordings" / name, ("A.E1",), 0.5)
+    recorder = Recorder(folder / "recordings" / name, ("A.E1",), 0.5)
     for start in range(0, 4000, BLOCK_ROWS):
         block = np.zeros((BLOCK_ROWS, layout.width))
         block[:, layout.step] = np.arange(start, start + BLOCK_ROWS)
         block[:, layout.t_ms] = (block[:, layout.step] + 1) * 0.5
         block[:, layout.z] = 0.5
-        block[:, layout.x_cm] = -300.0
+        block[:, layout.x_cm] = x_cm
         recorder.offer(block)
     recorder.close()
+    return name
+
+
+def replay_in_page(page, name: str) -> None:
+    """Choose the recording ``name`` in the Replay folder; close viser's note about software WebGL."""
+    page.get_by_text("Replay", exact=True).first.click()
+    page.get_by_role("combobox", name="Recording").click()
+    page.get_by_role("option", name=name).click()
+    page.get_by_text(f"Replay of {name}").first.wait_for(timeout=15_000)
+    close = page.locator(".mantine-Notification-closeButton")
+    for k in range(close.count()):
+        close.nth(k).click()
+
+
+def test_the_view_follows_a_robot_that_walked_off_the_floor(chromium, tmp_path):
+    # After minutes of reversing the robot was at x = -25.5 cm, off the floor (-10..70) and out of the picture.
+    # Walking there takes many minutes; a recording of a robot 3 m back, replayed, puts it there at once, and the
+    # 3D view draws a replayed robot as it draws the live one.
+    name = still_recording(tmp_path, -300.0)
     server = Server(tmp_path, dashboard_port=free_port())
     try:
         page = open_dashboard(chromium, server.dashboard_url)
-        page.get_by_text("Replay", exact=True).first.click()
-        page.get_by_role("combobox", name="Recording").click()
-        page.get_by_role("option", name=name).click()
-        page.get_by_text(f"Replay of {name}").first.wait_for(timeout=15_000)
-        close = page.locator(".mantine-Notification-closeButton")  # viser's note about software WebGL
-        for k in range(close.count()):
-            close.nth(k).click()
+        replay_in_page(page, name)
         time.sleep(3.0)
         scene = png_pixels(page.screenshot())
         magenta = markers_in_view(scene)
@@ -475,3 +486,82 @@ def test_the_view_follows_a_robot_that_walked_off_the_floor(chromium, tmp_path):
         assert 0.25 < across < 0.65, f"the robot is at {across:.0%} of the width, not in the middle of the view"
     finally:
         server.stop()
+
+
+def test_the_3d_robot_seen_from_above_is_the_body_the_video_renderer_draws(chromium, tmp_path):
+    # The 3D view drew a spine of three and two front voxels a layer; the video renderer, two rows of four and two
+    # front ones. A still robot, replayed and seen from straight above, must cover what the renderer draws for the
+    # same three markers.
+    import cv2
+
+    from hardware.geometry import NEUTRAL_MARKERS_CM
+    from hardware.kinematics import marker_positions_cm
+    from mocap.render import RenderSettings, draw_robot
+
+    name = still_recording(tmp_path, 0.0)
+    markers_cm = marker_positions_cm(0.0, 0.0, 0.0, np.full(4, 0.5))  # where the page puts a replayed x = 0
+    cx, cy = markers_cm.mean(axis=0)
+    overhead = (  # nearly orthographic: 150 cm up, a narrow field of view
+        f"?initialCameraPosition={cx},{cy},150&initialCameraLookAt={cx},{cy},0&initialCameraUp=0,1,0"
+        "&initialCameraFov=0.15"
+    )
+    server = Server(tmp_path, dashboard_port=free_port())
+    try:
+        page = open_dashboard(chromium, server.dashboard_url, query=overhead)
+        replay_in_page(page, name)
+        time.sleep(3.0)
+        shot = png_pixels(page.screenshot())
+    finally:
+        server.stop()
+    view = shot[:, : int(0.7 * shot.shape[1])]  # left of the panel
+    # A marker's centre is its outline's: the sphere's highlight is not magenta and would pull a centroid off.
+    outlines, _ = cv2.findContours(markers_in_view(shot).astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    blobs = np.array([cv2.minEnclosingCircle(c)[0] for c in outlines if cv2.contourArea(c) > 30])
+    assert len(blobs) == 3, f"{len(blobs)} markers seen from above, not 3"
+    # World x is the picture's x and world y its -y: the rear marker is leftmost, the front-left one the higher.
+    rear = int(np.argmin(blobs[:, 0]))
+    front = sorted((k for k in range(3) if k != rear), key=lambda k: blobs[k, 1])
+    markers_px = blobs[[*front, rear]]
+    length_cm = np.linalg.norm(NEUTRAL_MARKERS_CM[:2].mean(axis=0) - NEUTRAL_MARKERS_CM[2])
+    px_per_cm = np.linalg.norm(markers_px[:2].mean(axis=0) - markers_px[2]) / length_cm
+    drawn = np.zeros_like(view)
+    draw_robot(drawn, markers_px, RenderSettings(px_per_cm=px_per_cm))
+    drawn = drawn.max(axis=2) > 0
+    # The page's body: whatever is not the white floor, the grid's thin lines opened away.
+    kernel = np.ones((5, 5), np.uint8)
+    shown = cv2.morphologyEx((view.min(axis=2) < 250).astype(np.uint8), cv2.MORPH_OPEN, kernel) > 0
+    covered = (shown & drawn).sum() / drawn.sum()
+    beside = cv2.dilate(drawn.astype(np.uint8), kernel) == 0
+    extra = (shown & beside).sum() / drawn.sum()
+    assert covered > 0.9, f"the 3D view covers {covered:.0%} of the body the video draws"
+    # Beside the body the page draws only the actuators (the rods from the spine to the front voxels).
+    assert extra < 0.25, f"the 3D view draws {extra:.0%} more than the body the video draws"
+
+
+def test_the_lateness_plot_keeps_p50_off_the_floor_and_apart_from_p99_beside_a_stall(chromium, served):
+    # On a linear scale the window's max (a stall: tens of ms) pressed p50 (µs) and p99 (tens of µs) flat together
+    # onto zero. On the plot's log scale each is a line of its own, p50 well above the plot's floor.
+    page = open_dashboard(chromium, served.dashboard_url)
+    page.get_by_role("tab", name="Robot").click()
+    time.sleep(4.0)
+    served.stall_loop(0.4 * TEST_WATCHDOG_MS)  # the window's max, short of the watchdog
+    time.sleep(10.0)  # samples on both sides of it
+    assert httpx.get(f"{served.url}/api/status").json()["state"] == "running"
+    plot = page.locator(".uplot-container", has_text="p99")
+    canvas = plot.locator("canvas").first
+    pixels = png_pixels(base64.b64decode(canvas.evaluate("c => c.toDataURL('image/png')").split(",", 1)[1]))
+    # The plot's area (uPlot lays its .u-over exactly over it), in the canvas's pixels.
+    scale = pixels.shape[0] / canvas.bounding_box()["height"]
+    area, box = plot.locator(".u-over").bounding_box(), canvas.bounding_box()
+    top, bottom = (area["y"] - box["y"]) * scale, (area["y"] + area["height"] - box["y"]) * scale
+    rows = {}
+    for name, color in (("p50", "#2f9e44"), ("p99", "#f08c00"), ("max", "#862e9c")):
+        rgb = np.array([int(color[k : k + 2], 16) for k in (1, 3, 5)])
+        drawn = np.nonzero(np.abs(pixels.astype(int)[:, :, ::-1] - rgb).max(axis=2) < 40)[0]
+        assert len(drawn) > 15, f"no {name} line to be seen"  # p50 under p99 on the floor, on a linear scale
+        rows[name] = np.median(drawn)
+    height = bottom - top
+    assert bottom - rows["p50"] > 0.05 * height, f"p50 lies on the floor of the plot (rows {rows}, floor {bottom})"
+    assert rows["p50"] - rows["p99"] > 0.05 * height, f"p50 and p99 lie together (rows {rows})"
+    assert rows["p99"] > rows["max"], f"the max is below p99 (rows {rows})"
+    page.close()
