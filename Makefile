@@ -18,7 +18,15 @@ $(VENV)/.installed-test: pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet -e ".[test]"
 	touch $@ $(VENV)/.installed
 
-serve: $(VENV)/.installed
+# The real-time loop's two kernels compiled ahead of time (snn/aot.py): its process then never loads numba. Rebuilt
+# when the model's sources change; a stale build is never used (the loop falls back to numba's JIT and says so).
+KERNELS := snn/.kernels-built
+
+$(KERNELS): $(VENV)/.installed $(wildcard snn/*.py)
+	$(BIN)/python -m snn.aot
+	touch $@
+
+serve: $(VENV)/.installed $(KERNELS)
 	$(BIN)/cpgbot serve --robot sim --autostart --record recordings --data-dir cpgbot-data
 
 # The browser tests drive Debian's Chromium (never a downloaded one): installed here when missing.
@@ -32,7 +40,7 @@ $(CHROMIUM):
 # those that start a real-time server or a browser, whose timing a busy neighbour would disturb.
 COMPUTE_TESTS := tests/snn tests/mocap tests/server/cli tests/server/loop/test_closed_loop.py
 
-test: $(VENV)/.installed-test $(CHROMIUM)
+test: $(VENV)/.installed-test $(CHROMIUM) $(KERNELS)
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -n 2 --dist loadfile $(COMPUTE_TESTS)
 	$(BIN)/python -m pytest $(addprefix --ignore=,$(COMPUTE_TESTS))
@@ -58,4 +66,4 @@ bench: $(VENV)/.installed-bench
 	$(BIN)/python benchmarks/montecarlo.py
 
 clean:
-	rm -rf $(VENV) .pytest_cache .ruff_cache
+	rm -rf $(VENV) .pytest_cache .ruff_cache $(KERNELS) snn/_loop_kernels.*

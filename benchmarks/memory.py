@@ -10,9 +10,11 @@ dashboard, and the mocap worker once it has started. Then it uploads a
 rendered 30 s video and samples every process every 0.2 s while the job
 runs. PSS counts a shared page once in all (what the board's RAM holds).
 Targets (issue 17): loop + API under 200 MB PSS idle and under 300 MB
-during the analysis. Last line: JSON.
+during the analysis. It measures the loop on its kernels compiled ahead of
+time (``make`` builds them; numba is then never loaded) and, in the same
+run, on numba's JIT (``CPGBOT_KERNELS=jit``). Last line: JSON.
 
-    .venv/bin/python benchmarks/memory.py [--settle-s 20]
+    .venv/bin/python benchmarks/memory.py [--settle-s 20] [--kernels aot|jit|both]
 """
 
 from __future__ import annotations
@@ -53,10 +55,8 @@ def snapshot(server: Server) -> dict[str, dict]:
     return {role: m for role, pid in server_processes(server).items() if (m := rollup_mb(pid)) is not None}
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--settle-s", type=float, default=20.0)
-    args = parser.parse_args()
+def measure(kernels: str, settle_s: float) -> dict:
+    """Idle and analysis-peak memory of a serve whose loop steps the model with ``kernels`` (aot or jit)."""
     from playwright.sync_api import sync_playwright
 
     from tests.web.conftest import CHROMIUM, CHROMIUM_FLAGS, open_dashboard
@@ -64,12 +64,12 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         video = render_walk(folder)
-        server = Server(folder, dashboard_port=free_port())
+        server = Server(folder, dashboard_port=free_port(), env={"CPGBOT_KERNELS": kernels})
         try:
             with sync_playwright() as p:
                 browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_FLAGS)
                 open_dashboard(browser, server.dashboard_url)
-                time.sleep(args.settle_s)
+                time.sleep(settle_s)
                 idle = snapshot(server)
                 peak: dict[str, dict] = {}
                 peak_pair = 0.0
@@ -96,32 +96,47 @@ def main() -> None:
                 done.set()
                 sampler.join()
                 browser.close()
+            log = next(folder.glob("server-*.log")).read_text()
         finally:
             server.stop()
+    used = re.search(r"the loop's kernels: (.*)", log)
     idle_pair = idle["api"]["pss"] + idle["loop"]["pss"]
-    print("idle, robot walking, one page open (MB):")
+    print(f"kernels {kernels}: the loop says {used.group(1) if used else '?'}")
+    print("  idle, robot walking, one page open (MB):")
     for role, m in idle.items():
-        print(f"  {role:10s} PSS {m['pss']:6.1f}  RSS {m['rss']:6.1f}  private dirty {m['private_dirty']:6.1f}")
-    print(f"  loop + API PSS {idle_pair:.1f} MB (target < {IDLE_TARGET_MB:g}: {idle_pair / IDLE_TARGET_MB:.2f} of it)")
-    print(f"during the analysis of a 30 s upload (job {job['status'] if job else 'timed out'}), each process's peak:")
+        print(f"    {role:10s} PSS {m['pss']:6.1f}  RSS {m['rss']:6.1f}  private dirty {m['private_dirty']:6.1f}")
+    share = idle_pair / IDLE_TARGET_MB
+    print(f"    loop + API PSS {idle_pair:.1f} MB (target < {IDLE_TARGET_MB:g}: {share:.2f} of it)")
+    print(f"  during the analysis of a 30 s upload (job {job['status'] if job else 'timed out'}), each process's peak:")
     for role, m in peak.items():
-        print(f"  {role:10s} PSS {m['pss']:6.1f}  RSS {m['rss']:6.1f}  private dirty {m['private_dirty']:6.1f}")
+        print(f"    {role:10s} PSS {m['pss']:6.1f}  RSS {m['rss']:6.1f}  private dirty {m['private_dirty']:6.1f}")
     print(
-        f"  loop + API + mocap workers PSS at its peak {peak_pair:.1f} MB "
+        f"    loop + API + mocap workers PSS at its peak {peak_pair:.1f} MB "
         f"(target < {ANALYSIS_TARGET_MB:g}: {peak_pair / ANALYSIS_TARGET_MB:.2f} of it)"
     )
-    print(
-        json.dumps(
-            {
-                "idle": idle,
-                "analysis_peak": peak,
-                "idle_loop_api_pss_mb": round(idle_pair, 1),
-                "analysis_loop_api_workers_pss_mb": round(peak_pair, 1),
-                "job": job["status"] if job else None,
-                "cpus": len(os.sched_getaffinity(0)),
-            }
-        )
+    return {
+        "kernels": used.group(1) if used else None,
+        "idle": idle,
+        "analysis_peak": peak,
+        "idle_loop_api_pss_mb": round(idle_pair, 1),
+        "analysis_loop_api_workers_pss_mb": round(peak_pair, 1),
+        "job": job["status"] if job else None,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--settle-s", type=float, default=20.0)
+    parser.add_argument(
+        "--kernels", choices=("aot", "jit", "both"), default="both", help="the loop's kernels (default: both, in turn)"
     )
+    args = parser.parse_args()
+    modes = ("aot", "jit") if args.kernels == "both" else (args.kernels,)
+    results = {mode: measure(mode, args.settle_s) for mode in modes}
+    if len(results) == 2:
+        aot, jit = results["aot"]["idle_loop_api_pss_mb"], results["jit"]["idle_loop_api_pss_mb"]
+        print(f"loop + API idle: compiled ahead of time {aot:.1f} MB, numba JIT {jit:.1f} MB ({aot / jit:.2f}x)")
+    print(json.dumps({**results, "cpus": len(os.sched_getaffinity(0))}))
 
 
 if __name__ == "__main__":

@@ -8,10 +8,10 @@ out (in [-1, 1]). Only the labels of the network are used: modules ``A``..``D``
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from snn.cells import ModelError, Param
 from snn.circuits import EXTENDS, FLEXES, REVERSE_PREFIX, RING_MODULES
+from snn.jit import njit
 from snn.network import Network
 
 #: Proprioceptive gain of the original robot (pA), docs/model.md §5.

@@ -12,12 +12,12 @@ from __future__ import annotations
 from collections import deque
 
 import numpy as np
-from numba import njit
 
 from snn import kernels
 from snn.cells import ModelError
 from snn.circuits import REVERSE_PREFIX, Direction, reversible_cpg
 from snn.controller import K_P_PA, ControllerLaw, efforts_kernel, feedback_kernel
+from snn.jit import AHEAD_OF_TIME, njit
 from snn.network import Network
 from snn.protocols import STIMULUS_CELL
 from snn.simulator import KICK_AMPLITUDE_PA, KICK_DURATION_MS, Simulator
@@ -269,3 +269,12 @@ class CpgController:
         if newest >= 0:
             self.active_module = self.modules[newest]
         return self.efforts
+
+
+if AHEAD_OF_TIME:  # this process (the real-time loop) steps the model with the compiled kernels, never numba
+    from snn.aot import load as _load_compiled
+
+    _compiled, _why_not = _load_compiled()
+    if _compiled is None:
+        raise ImportError(_why_not)
+    closed_loop_step, closed_loop_substeps = _compiled.closed_loop_step, _compiled.closed_loop_substeps

@@ -22,9 +22,9 @@ from __future__ import annotations
 from enum import IntEnum
 
 import numpy as np
-from numba import njit, prange
 
 from snn.cells import Param
+from snn.jit import njit, prange
 from snn.lanes import LANES, N_FIELDS, SET0, VP, U, load_state, put_cell, store_state
 from snn.midpoint import spike_within_step, substep
 from snn.network_lanes import run_block, synapse_table

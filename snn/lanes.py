@@ -18,9 +18,9 @@ functions here only load a lane's state and parameters in its shape.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from snn.cells import Param
+from snn.jit import njit
 
 LANES = 64
 # Fields: state sets 0 and 1 (v, u, x, y), the parameters, 1/C, 1/tau, the spike's fraction of the step.

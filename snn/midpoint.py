@@ -15,7 +15,7 @@ held over the (sub)step. ``cell`` is (a 1/ms, b nS, k nS/mV, Vr mV, Vt mV,
 
 from __future__ import annotations
 
-from numba import njit
+from snn.jit import njit
 
 
 @njit(cache=True, inline="always")

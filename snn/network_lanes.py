@@ -12,8 +12,8 @@ order, so the numbers are ``advance``'s, bit for bit (tested).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from snn.jit import njit
 from snn.lanes import LANES, NL, OVN, OVP, OX, SET0, SET1, U, cell_of, load_state, spike_of, store_state
 from snn.midpoint import spike_within_step, substep
 from snn.run_protocol import external_current, log_spikes

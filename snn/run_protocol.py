@@ -6,7 +6,7 @@ Shared by the two layouts of ``kernels.run`` (``advance`` for any network,
 
 from __future__ import annotations
 
-from numba import njit
+from snn.jit import njit
 
 
 @njit(cache=True, inline="always")

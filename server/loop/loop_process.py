@@ -165,6 +165,20 @@ class FrameRing:
             self.shm.unlink()
 
 
+def _choose_kernels() -> str:
+    """Step the model with the kernels compiled ahead of time when they are current (this process then never
+    loads numba and LLVM, about 120 MB); else with numba's JIT. ``CPGBOT_KERNELS=jit`` asks for the JIT."""
+    from snn.aot import load
+
+    if os.environ.get("CPGBOT_KERNELS") == "jit":
+        return "numba JIT (CPGBOT_KERNELS=jit)"
+    compiled, why_not = load()
+    if compiled is None:
+        return f"numba JIT: {why_not}"
+    os.environ["CPGBOT_AHEAD_OF_TIME_PROCESS"] = "1"  # read by snn.jit, which the model's modules import next
+    return "compiled ahead of time (numba not loaded)"
+
+
 def _child_main(config_json: str, conn, ring_name: str, parent_pid: int) -> None:
     config = LoopConfig.model_validate_json(config_json)
     exit_with_parent(parent_pid)  # SIGTERM when the server goes, however it goes
@@ -176,6 +190,7 @@ def _child_main(config_json: str, conn, ring_name: str, parent_pid: int) -> None
         # GIL in Python code is asked to let go after 0.5 ms rather than the default 5 ms.
         realtime_priority(HELPER_PRIORITY)
         sys.setswitchinterval(0.0005)
+    print(f"cpgbot: the loop's kernels: {_choose_kernels()}", file=sys.stderr, flush=True)
     from server.loop.build import build_runtime  # in the child only: the API's process never loads numba
 
     runtime = build_runtime(config, realtime_priority=config.realtime_priority, cpu=config.loop_cpu)

@@ -44,3 +44,38 @@ def test_without_pyarrow_the_loop_walks_and_a_recording_is_refused_naming_what_i
     assert walked == "running 2000.0"
     assert "pyarrow" in refused and "--record" in refused
     assert not any(tmp_path.iterdir())  # nothing half-made
+
+
+def loop_maps(env: dict, tmp_path) -> tuple[str, dict]:
+    """The loop process's memory map once a ``cpgbot serve`` walks, and its status."""
+    import time
+
+    import httpx
+
+    from tests.server.helpers import Server
+
+    tmp_path.mkdir()
+    server = Server(tmp_path, env=env)
+    try:
+        deadline = time.monotonic() + 60
+        while (status := httpx.get(f"{server.url}/api/status").json())["active_module"] is None:  # walking
+            assert time.monotonic() < deadline, status
+            time.sleep(0.2)
+        return open(f"/proc/{server.loop_pid()}/maps").read(), status
+    finally:
+        server.stop()
+
+
+def test_the_loop_walks_without_numba_on_the_kernels_compiled_ahead_of_time(tmp_path):
+    # numba and LLVM were about 120 MB of the loop process's PSS: the loop steps the model with its two
+    # kernels compiled ahead of time (make builds them) and never loads them.
+    from snn import aot
+
+    if aot.load()[0] is None:
+        aot.build()
+    maps, status = loop_maps({}, tmp_path / "ahead")
+    assert status["state"] == "running" and status["sim_time_ms"] > 0
+    assert "llvmlite" not in maps and "numba" not in maps
+    maps, status = loop_maps({"CPGBOT_KERNELS": "jit"}, tmp_path / "jit")  # asked for: numba's JIT, as before
+    assert status["state"] == "running"
+    assert "llvmlite" in maps
