@@ -50,8 +50,9 @@ def served(tmp_path_factory):
 
 
 # The 3D view at half resolution. Chromium draws WebGL in software here (SwiftShader), and a moving scene at
-# 1600x1000 kept its GPU process on both cores: the page made 6 frames/s, and a click took 2-26 s with one busy
-# neighbour (measured). At half resolution it makes 10-13. A user's GPU draws the full resolution.
+# 1600x1000 kept its GPU process on both cores: the page drew 4-6 frames/s, and a click took 2-26 s with one busy
+# neighbour. At half resolution it draws about twice as many (benchmarks/page_frames.py). A GPU draws the full
+# resolution.
 DASHBOARD_QUERY = "?fixedDpr=0.5"
 
 
