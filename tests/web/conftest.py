@@ -56,13 +56,19 @@ def served(tmp_path_factory):
 DASHBOARD_QUERY = "?fixedDpr=0.5"
 
 
+def wait_for_dashboard(url: str, timeout_s: float = 60) -> None:
+    """Until the dashboard at ``url`` answers: its process starts beside the server's and may still be coming up
+    when the server's API already answers (seen refusing a page in CI)."""
+    deadline = time.monotonic() + timeout_s
+    while not answers(url):
+        assert time.monotonic() < deadline, f"the dashboard at {url} never answered"
+        time.sleep(0.3)
+
+
 def open_dashboard(browser, url, timeout_s=60, query=DASHBOARD_QUERY):
     """A new page on the dashboard at ``url + query`` (by default its 3D view at half resolution), once it shows
     the live connection."""
-    deadline = time.monotonic() + timeout_s
-    while not answers(url):  # the dashboard's process starts beside the server's and may still be coming up
-        assert time.monotonic() < deadline, f"the dashboard at {url} never answered"
-        time.sleep(0.3)
+    wait_for_dashboard(url, timeout_s)
     page = browser.new_page(viewport={"width": 1600, "height": 1000})
     page.goto(url + query)
     page.get_by_text("Connected to").wait_for(timeout=timeout_s * 1000)

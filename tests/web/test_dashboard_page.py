@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from tests.server.helpers import TEST_WATCHDOG_MS, Server, free_port
-from tests.web.conftest import open_dashboard
+from tests.web.conftest import open_dashboard, wait_for_dashboard
 from web import plots
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
@@ -344,6 +344,7 @@ def test_a_phone_gets_a_page_in_its_colour_scheme_that_fits_its_width_and_drives
         viewport={"width": 390, "height": 844}, is_mobile=True, has_touch=True, color_scheme="dark"
     )
     page = phone.new_page()
+    wait_for_dashboard(served.dashboard_url)
     page.goto(served.dashboard_url)
     page.get_by_text("Connected to").wait_for(timeout=60_000)
     # The browser prefers dark: the page loaded itself dark, and its panel is dark.

@@ -50,8 +50,10 @@ def test_the_live_speed_reaches_the_status_the_frames_and_the_preview(camera_ser
     assert cv2.imdecode(np.frombuffer(preview.content, np.uint8), cv2.IMREAD_COLOR).shape[:2] == (270, 480)
     status = httpx.get(f"{camera_server.url}/api/status").json()
     assert status["state"] == "running" and status["fault"] is None  # the robot's loop never waited for it
-    # The recording holds the camera's track beside the steps, in model time as well as wall time.
+    # The recording holds the camera's track beside the steps, in model time as well as wall time; read before
+    # the loop's time it must not pass (the camera goes on writing rows).
     track = pd.read_csv(Path(status["recorder"]["folder"]) / "camera.csv")
+    status = httpx.get(f"{camera_server.url}/api/status").json()
     tracked = track[track.state == "tracking"]
     assert len(tracked) > 50 and tracked.speed_cm_per_min.notna().any()
     assert tracked.t_ms.is_monotonic_increasing and tracked.t_ms.iloc[-1] <= status["sim_time_ms"]
