@@ -272,9 +272,14 @@ class CpgController:
 
 
 if AHEAD_OF_TIME:  # this process (the real-time loop) steps the model with the compiled kernels, never numba
-    from snn.aot import load as _load_compiled
+    import sys as _sys
 
-    _compiled, _why_not = _load_compiled()
+    from snn import aot as _aot
+
+    # The loop process loaded and checked the module a moment ago, before it imported the model: not twice.
+    _compiled = _sys.modules.get(_aot.MODULE)
     if _compiled is None:
-        raise ImportError(_why_not)
+        _compiled, _why_not = _aot.load()
+        if _compiled is None:
+            raise ImportError(_why_not)
     closed_loop_step, closed_loop_substeps = _compiled.closed_loop_step, _compiled.closed_loop_substeps

@@ -10,7 +10,7 @@ import httpx
 import numpy as np
 import pytest
 
-from tests.server.helpers import TEST_WATCHDOG_MS, Server, free_port
+from tests.server.helpers import TEST_WATCHDOG_MS, Server, free_port, wait_until
 from tests.web.conftest import open_dashboard, wait_for_dashboard
 from web import plots
 
@@ -77,10 +77,9 @@ def test_stimulus_button_reverses_the_robot(chromium, served):
         # click itself takes seconds in a software-rendered page: counting from before it failed a loaded CI run);
         # the page then shows it within 10 s (it had been asked to show it within 10 s of the click, before the
         # server itself had to have reversed).
-        deadline = time.monotonic() + 30
-        while not (new := httpx.get(f"{served.url}/api/events", params={"after": seen}).json()["events"]):
-            assert time.monotonic() < deadline, "the click never reached the server"
-            time.sleep(0.1)
+        events_since = f"{served.url}/api/events?after={seen}"
+        new = wait_until(lambda url=events_since: httpx.get(url).json()["events"], 30)
+        assert new, "the click never reached the server"
         assert [event["kind"] for event in new] == ["stimulus"]
         t0 = new[0]["t_ms"]
         while (status := httpx.get(f"{served.url}/api/status").json())["direction"] != expected:
@@ -109,10 +108,8 @@ RASTER_JS = "() => document.querySelector('.uplot-container canvas').toDataURL('
 
 def server_state_after_a_click(served, state: str, within_s: float = 30.0) -> None:
     """Wait for the server to be in ``state``: a click in a software-rendered page takes seconds to be sent."""
-    deadline = time.monotonic() + within_s
-    while httpx.get(f"{served.url}/api/status").json()["state"] != state:
-        assert time.monotonic() < deadline, f"the click never made the server {state}"
-        time.sleep(0.1)
+    reached = wait_until(lambda: httpx.get(f"{served.url}/api/status").json()["state"] == state, within_s)
+    assert reached, f"the click never made the server {state}"
 
 
 def test_errors_from_the_server_appear_on_the_page(chromium, served):
