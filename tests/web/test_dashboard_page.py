@@ -536,9 +536,10 @@ def test_the_3d_robot_seen_from_above_is_the_body_the_video_renderer_draws(chrom
     assert extra < 0.25, f"the 3D view draws {extra:.0%} more than the body the video draws"
 
 
-def test_the_lateness_plot_keeps_p50_off_the_floor_and_apart_from_p99_beside_a_stall(chromium, served):
+def test_the_lateness_plot_keeps_p50_in_sight_and_apart_from_p99_beside_a_stall(chromium, served):
     # On a linear scale the window's max (a stall: tens of ms) pressed p50 (µs) and p99 (tens of µs) flat together
-    # onto zero. On the plot's log scale each is a line of its own, p50 well above the plot's floor.
+    # onto zero, p50 hidden under p99. On the plot's log scale each is a line of its own. (Not: p50 above the floor:
+    # the log scale's floor is the decade under p50, which may lie just above it.)
     page = open_dashboard(chromium, served.dashboard_url)
     page.get_by_role("tab", name="Robot").click()
     time.sleep(4.0)
@@ -559,7 +560,6 @@ def test_the_lateness_plot_keeps_p50_off_the_floor_and_apart_from_p99_beside_a_s
         assert len(drawn) > 15, f"no {name} line to be seen"  # p50 under p99 on the floor, on a linear scale
         rows[name] = np.median(drawn)
     height = bottom - top
-    assert bottom - rows["p50"] > 0.05 * height, f"p50 lies on the floor of the plot (rows {rows}, floor {bottom})"
     assert rows["p50"] - rows["p99"] > 0.05 * height, f"p50 and p99 lie together (rows {rows})"
     assert rows["p99"] > rows["max"], f"the max is below p99 (rows {rows})"
     page.close()
