@@ -10,7 +10,8 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy.stats import theilslopes
+
+from mocap.theil_sen import theil_sen
 
 MAX_FIT_POINTS = 600
 
@@ -96,7 +97,7 @@ def fit_speed(t_s: np.ndarray, d_cm: np.ndarray) -> SpeedFit | None:
     if t.size > MAX_FIT_POINTS:
         pick = np.linspace(0, t.size - 1, MAX_FIT_POINTS).round().astype(int)
         t, d = t[pick], d[pick]
-    slope, _, low, high = theilslopes(d, t, alpha=0.95)
+    slope, low, high = theil_sen(d, t, alpha=0.95)
     return SpeedFit(float(slope * 60.0), float((high - low) / (2 * 1.96) * 60.0), float(t[0]), float(t[-1]))
 
 

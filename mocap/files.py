@@ -11,7 +11,6 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from matplotlib.figure import Figure
 
 from mocap.atomic import atomic_folder
 from mocap.pipeline import MARKER_NAMES, MocapResult
@@ -77,6 +76,8 @@ def traces_image(result: MocapResult) -> np.ndarray:
 
 def displacement_figure(result: MocapResult, path: Path) -> None:
     """The figure 'forward displacement against time': centroid and each marker, with the fitted segments."""
+    from matplotlib.figure import Figure  # here, not at import: 28 MB of the worker only once the tracks are in
+
     fig = Figure(figsize=(9, 4.5), layout="constrained")  # no pyplot: its backends and state are not needed here
     ax = fig.subplots()
     if result.displacement_cm is not None:

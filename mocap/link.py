@@ -2,7 +2,8 @@
 
 Layered after trackpy: ``Linker`` is the stateful core over arrays; it
 matches the predicted marker positions to each frame's detections by optimal
-assignment (scipy ``linear_sum_assignment``) inside a displacement gate,
+assignment inside a displacement gate (``mocap.matching``: scipy's
+``linear_sum_assignment``'s answer without scipy's memory),
 lets a marker go missing for ``memory_frames`` frames, and re-acquires a
 lost marker where the rigid marker geometry, fitted to the markers still
 seen, puts it. Identities come from the first frame showing all markers:
@@ -15,7 +16,8 @@ from __future__ import annotations
 import itertools
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
+
+from mocap.matching import gated_matching
 
 UNSEEN = np.nan
 #: Three detections are taken for the markers when they fit the layout to this RMS, relative to their spread
@@ -105,13 +107,10 @@ class Linker:
             # The gate widens for a marker missed a few frames, but not without bound: one that left the view
             # or hid for long comes back through the geometry (``_reacquire``), not by grabbing a far blob.
             gate = self.search_radius_px * np.minimum(1.0 + 0.2 * self.missed[tracks], 2.0)[:, None]
-            cost = np.where(cost <= gate, cost, 1e6)
-            rows, cols = linear_sum_assignment(cost)
-            for r, c in zip(rows, cols, strict=True):
-                if cost[r, c] < 1e6:
-                    self._update(tracks[r], xy[c], out)
-                    self.area[tracks[r]] = self._areas[c]
-                    used[c] = True
+            for r, c in gated_matching(cost, gate):
+                self._update(tracks[r], xy[c], out)
+                self.area[tracks[r]] = self._areas[c]
+                used[c] = True
         lost = [m for m in range(self.n) if np.isnan(out[m, 0])]
         if lost and len(lost) < self.n and (~used).any():
             self._reacquire(lost, xy[~used], out)

@@ -19,12 +19,12 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from scipy.stats import theilslopes
 
 from mocap.calibrate import SAMPLE_FRAMES, calibrate
 from mocap.config import MocapConfig
 from mocap.detect import locate, locate_near
 from mocap.link import Linker
+from mocap.theil_sen import theil_sen
 from mocap.video import FrameClock
 
 #: Forward speed over this much of the recent past (s): a few gait steps, or the slope follows each step.
@@ -126,7 +126,7 @@ class LiveTracker:
                     samples = samples[np.linspace(0, len(samples) - 1, 300).round().astype(int)]
                 axis = self.heading / np.hypot(*self.heading)
                 along_cm = (samples[:, 1:] @ axis) * float(np.median(self.scales))
-                self._speed = float(theilslopes(along_cm, samples[:, 0])[0] * 60.0)
+                self._speed = float(theil_sen(along_cm, samples[:, 0])[0] * 60.0)
         return self._speed
 
     def snapshot(self) -> dict:
