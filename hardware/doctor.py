@@ -170,21 +170,39 @@ def _memory(meminfo: Path = Path("/proc/meminfo")) -> Check:
     return Check("free memory", ok, f"{available_mb:.0f} MB available (the loop and API need about 200)", fix)
 
 
-def _packages(find_spec: Callable[[str], object] = importlib.util.find_spec) -> list[Check]:
-    """The compiled packages a board may lack (no 32-bit ARM wheels exist for them, docs/hardware.md)."""
-    checks = []
-    if find_spec("numba") is None or find_spec("llvmlite") is None:
-        checks.append(
-            Check(
-                "numba",
-                False,
-                "numba or llvmlite is not installed: the model's kernels cannot be compiled, the loop cannot start",
-                "on Debian armhf: apt install python3-llvmlite, then pip install --no-build-isolation numba==0.61.2"
-                " (docs/hardware.md, 'ARM')",
-            )
+def _kernels(
+    find_spec: Callable[[str], object] = importlib.util.find_spec,
+    load_compiled: Callable[[], tuple[object, str | None]] | None = None,
+) -> Check:
+    """Can the loop step the model, and without numba in its memory (its kernels compiled ahead of time)?"""
+    from snn import aot
+
+    compiled, why_not = (load_compiled or aot.load)()
+    has_numba = find_spec("numba") is not None and find_spec("llvmlite") is not None
+    if compiled is not None:
+        return Check("the loop's kernels", True, "compiled ahead of time and current: the loop runs without numba")
+    if has_numba:
+        return Check(
+            "the loop's kernels",
+            False,
+            f"{why_not}: the loop will run on numba's JIT, about 80 MB more of the board's memory",
+            "build them where the loop runs: .venv/bin/python -m snn.aot (make does it; numba and a C compiler)",
         )
-    else:
-        checks.append(Check("numba", True, "numba and llvmlite are installed"))
+    return Check(
+        "the loop's kernels",
+        False,
+        f"{why_not}, and numba or llvmlite is not installed: the model cannot be stepped, the loop cannot start",
+        "on Debian armhf: apt install python3-llvmlite, then pip install --no-build-isolation numba==0.61.2,"
+        " then python -m snn.aot (docs/hardware.md, 'ARM')",
+    )
+
+
+def _packages(
+    find_spec: Callable[[str], object] = importlib.util.find_spec,
+    load_compiled: Callable[[], tuple[object, str | None]] | None = None,
+) -> list[Check]:
+    """The compiled parts a board may lack (no 32-bit ARM wheels exist for them, docs/hardware.md)."""
+    checks = [_kernels(find_spec, load_compiled)]
     if find_spec("pyarrow") is None:
         checks.append(
             Check(
