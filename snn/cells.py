@@ -9,6 +9,7 @@ them as one row of a ``(n_cells, N_PARAMS)`` array in the order of
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 from dataclasses import asdict, dataclass, replace
 from enum import IntEnum
 
@@ -54,6 +55,19 @@ class Param(IntEnum):
     def of(name: str) -> Param:
         """The column of the parameter called ``name`` in ``PARAM_NAMES`` ("a", "C", "Vr", ...)."""
         return Param(PARAM_NAMES.index(name))
+
+
+def plain_ints(members: type[IntEnum]) -> tuple:
+    """An IntEnum's members as a named tuple of plain ints (``plain_ints(Param).CAP == 4``), for the kernels.
+
+    numba 0.61, the newest that Debian 13's llvmlite 0.44 pairs with (the armhf route of docs/hardware.md),
+    cannot index an array with an IntEnum member; every numba can with a plain int.
+    """
+    return namedtuple(f"{members.__name__}Ints", list(members.__members__))(*(int(m) for m in members))
+
+
+#: ``Param``'s columns as plain ints, for indexing inside the kernels.
+PARAM = plain_ints(Param)
 
 
 class ModelError(ValueError):

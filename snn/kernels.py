@@ -23,7 +23,7 @@ from enum import IntEnum
 
 import numpy as np
 
-from snn.cells import Param
+from snn.cells import PARAM, plain_ints
 from snn.jit import njit, prange
 from snn.lanes import LANES, N_FIELDS, SET0, VP, U, load_state, put_cell, store_state
 from snn.midpoint import spike_within_step, substep
@@ -45,19 +45,21 @@ class Work(IntEnum):
 
 
 N_WORK = len(Work)
+#: ``Work``'s rows as plain ints, for indexing inside the kernels (``snn.cells.plain_ints`` says why).
+WORK = plain_ints(Work)
 
 
 @njit(cache=True)
 def prepare_work(params, work):
     """Fill the rows ``Work.INV_C`` (1/pF) and ``Work.INV_TAU`` (1/ms) of ``work`` for ``params``."""
     for i in range(params.shape[0]):
-        work[Work.INV_C, i] = 1.0 / params[i, Param.CAP]
-        work[Work.INV_TAU, i] = 1.0 / params[i, Param.TAU]
+        work[WORK.INV_C, i] = 1.0 / params[i, PARAM.CAP]
+        work[WORK.INV_TAU, i] = 1.0 / params[i, PARAM.TAU]
 
 
 @njit(cache=True, inline="always")
 def synaptic_drive(colptr, rows, gdata, params, x, work, row_x):
-    """Into ``work[Work.GX]`` the summed synaptic conductance (nS) and into ``work[Work.GXV]`` sum g x Vn_pre.
+    """Into ``work[WORK.GX]`` the summed synaptic conductance (nS) and into ``work[WORK.GXV]`` sum g x Vn_pre.
 
     ``G`` comes by presynaptic column (CSC: ``colptr``, ``rows``, ``gdata``), so
     a silent cell (x exactly 0) costs one test however many synapses it makes.
@@ -66,31 +68,31 @@ def synaptic_drive(colptr, rows, gdata, params, x, work, row_x):
     """
     n = colptr.shape[0] - 1
     for i in range(n):
-        work[Work.GX, i] = 0.0
-        work[Work.GXV, i] = 0.0
+        work[WORK.GX, i] = 0.0
+        work[WORK.GXV, i] = 0.0
     for j in range(n):
         xj = work[row_x, j] if row_x >= 0 else x[j]
         if xj == 0.0:
             continue
-        vn = params[j, Param.VN]
+        vn = params[j, PARAM.VN]
         for p in range(colptr[j], colptr[j + 1]):
             i = rows[p]
             g = gdata[p] * xj
-            work[Work.GX, i] += g
-            work[Work.GXV, i] += g * vn
+            work[WORK.GX, i] += g
+            work[WORK.GXV, i] += g * vn
 
 
 @njit(cache=True, inline="always")
 def _cell(params, work, i):
     # The cell tuple of snn.midpoint: (a, b, k, Vr, Vt, 1/C, 1/tau).
     return (
-        params[i, Param.A],
-        params[i, Param.B],
-        params[i, Param.K],
-        params[i, Param.VR],
-        params[i, Param.VT],
-        work[Work.INV_C, i],
-        work[Work.INV_TAU, i],
+        params[i, PARAM.A],
+        params[i, PARAM.B],
+        params[i, PARAM.K],
+        params[i, PARAM.VR],
+        params[i, PARAM.VT],
+        work[WORK.INV_C, i],
+        work[WORK.INV_TAU, i],
     )
 
 
@@ -113,19 +115,19 @@ def advance(v, u, x, y, params, colptr, rows, gdata, i_ext, dt, work, spiked, sp
             x[i] == 0.0
             and y[i] == 0.0
             and u[i] == 0.0
-            and v[i] == params[i, Param.VR]
+            and v[i] == params[i, PARAM.VR]
             and i_ext[i] == 0.0
-            and work[Work.GX, i] == 0.0
+            and work[WORK.GX, i] == 0.0
         ):
-            work[Work.V_HALF, i] = v[i]
-            work[Work.U_HALF, i] = 0.0
-            work[Work.X_HALF, i] = 0.0
-            work[Work.Y_HALF, i] = 0.0
+            work[WORK.V_HALF, i] = v[i]
+            work[WORK.U_HALF, i] = 0.0
+            work[WORK.X_HALF, i] = 0.0
+            work[WORK.Y_HALF, i] = 0.0
             continue
         state = (v[i], u[i], x[i], y[i])
-        mid = substep(state, state, (work[Work.GX, i], work[Work.GXV, i] + i_ext[i]), _cell(params, work, i), half)
-        work[Work.V_HALF, i], work[Work.U_HALF, i], work[Work.X_HALF, i], work[Work.Y_HALF, i] = mid
-    synaptic_drive(colptr, rows, gdata, params, x, work, Work.X_HALF)
+        mid = substep(state, state, (work[WORK.GX, i], work[WORK.GXV, i] + i_ext[i]), _cell(params, work, i), half)
+        work[WORK.V_HALF, i], work[WORK.U_HALF, i], work[WORK.X_HALF, i], work[WORK.Y_HALF, i] = mid
+    synaptic_drive(colptr, rows, gdata, params, x, work, WORK.X_HALF)
     n_spikes = 0
     for i in range(n):
         spiked[i] = False
@@ -134,20 +136,20 @@ def advance(v, u, x, y, params, colptr, rows, gdata, i_ext, dt, work, spiked, sp
             x[i] == 0.0
             and y[i] == 0.0
             and u[i] == 0.0
-            and v[i] == params[i, Param.VR]
+            and v[i] == params[i, PARAM.VR]
             and i_ext[i] == 0.0
-            and work[Work.GX, i] == 0.0
-            and work[Work.V_HALF, i] == v[i]
+            and work[WORK.GX, i] == 0.0
+            and work[WORK.V_HALF, i] == v[i]
         ):
             continue  # at rest over the whole step
         cell = _cell(params, work, i)
         state = (v[i], u[i], x[i], y[i])
-        mid = (work[Work.V_HALF, i], work[Work.U_HALF, i], work[Work.X_HALF, i], work[Work.Y_HALF, i])
-        drive = (work[Work.GX, i], work[Work.GXV, i] + i_ext[i])
+        mid = (work[WORK.V_HALF, i], work[WORK.U_HALF, i], work[WORK.X_HALF, i], work[WORK.Y_HALF, i])
+        drive = (work[WORK.GX, i], work[WORK.GXV, i] + i_ext[i])
         new = substep(state, mid, drive, cell, dt)
-        if new[0] >= params[i, Param.VP]:
+        if new[0] >= params[i, PARAM.VP]:
             new, theta = spike_within_step(
-                state, new, drive, cell, (params[i, Param.C], params[i, Param.D], params[i, Param.VP]), dt
+                state, new, drive, cell, (params[i, PARAM.C], params[i, PARAM.D], params[i, PARAM.VP]), dt
             )
             spiked[i] = True
             spike_frac[i] = theta
@@ -161,7 +163,7 @@ def _record(step, record_every, params, spiked, v, x, v_rec, x_rec):
     r = step // record_every
     if r < v_rec.shape[0]:
         for i in range(v.shape[0]):
-            v_rec[r, i] = params[i, Param.VP] if spiked[i] else v[i]
+            v_rec[r, i] = params[i, PARAM.VP] if spiked[i] else v[i]
             x_rec[r, i] = x[i]
 
 

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from snn.cells import Param
+from snn.cells import PARAM
 from snn.jit import njit
 
 LANES = 64
@@ -39,21 +39,21 @@ OA, OB, OC, OD, OK, OVR, OVT, OVP, OVN, OIC, OIT, OFRAC = (U(f * LANES) for f in
 def put_cell(block, base, params_row, state_set):
     """Parameters (a row of ``Param`` columns) of one cell at rest into lane ``base`` (its offset in its group)."""
     for field, column in (
-        (A, Param.A),
-        (B, Param.B),
-        (C, Param.C),
-        (D, Param.D),
-        (K, Param.K),
-        (VR, Param.VR),
-        (VT, Param.VT),
-        (VP, Param.VP),
-        (VN, Param.VN),
+        (A, PARAM.A),
+        (B, PARAM.B),
+        (C, PARAM.C),
+        (D, PARAM.D),
+        (K, PARAM.K),
+        (VR, PARAM.VR),
+        (VT, PARAM.VT),
+        (VP, PARAM.VP),
+        (VN, PARAM.VN),
     ):
         block[base + field * LANES] = params_row[column]
-    block[base + INV_C * LANES] = 1.0 / params_row[Param.CAP]
-    block[base + INV_TAU * LANES] = 1.0 / params_row[Param.TAU]
+    block[base + INV_C * LANES] = 1.0 / params_row[PARAM.CAP]
+    block[base + INV_TAU * LANES] = 1.0 / params_row[PARAM.TAU]
     block[base + FRAC * LANES] = 0.0
-    block[base + state_set] = params_row[Param.VR]
+    block[base + state_set] = params_row[PARAM.VR]
     for var in range(1, 4):
         block[base + state_set + var * LANES] = 0.0
 
