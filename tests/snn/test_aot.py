@@ -54,3 +54,37 @@ def test_kernels_older_than_the_sources_are_not_used(compiled, tmp_path, monkeyp
     assert module is None and "older than the model's sources" in why_not
     module, why_not = aot.load(tmp_path)  # none built there
     assert module is None and "no kernels compiled ahead of time" in why_not
+
+
+def test_kernels_that_differ_from_the_jit_are_named_and_not_kept(compiled, tmp_path, monkeypatch):
+    class OneVoltageOff:
+        """The compiled kernels, with cell 0's voltage nudged by 1e-9 mV after the tenth step."""
+
+        calls = 0
+
+        @classmethod
+        def _nudge(cls, state):
+            cls.calls += 1
+            if cls.calls == 10:
+                state[0][0] += 1e-9
+
+        @classmethod
+        def closed_loop_step(cls, *args):
+            newest = compiled.closed_loop_step(*args)
+            cls._nudge(args[1])
+            return newest
+
+        @classmethod
+        def closed_loop_substeps(cls, n, *args):
+            newest = compiled.closed_loop_substeps(n, *args)
+            cls._nudge(args[1])
+            return newest
+
+    assert aot.disagreement(compiled) is None
+    why = aot.disagreement(OneVoltageOff)
+    assert why is not None and why.startswith("voltage 0 after 10 steps at 1 per call")
+
+    monkeypatch.setattr(aot, "disagreement", lambda module: "voltage 0 after 10 steps at 1 per call: ...")
+    with pytest.raises(aot.KernelsDisagree, match="differ from numba's JIT on this machine"):
+        aot.build(tmp_path)
+    assert not list(tmp_path.glob(f"{aot.MODULE}.*")), "a build that disagrees must leave nothing behind"
