@@ -53,24 +53,29 @@ def update_activity(spiked, e2_cells, last_e2, t_ms, window_ms, active):
     return newest
 
 
-@njit(cache=True)
-def closed_loop_step(z, state, net, dt, out, k_p, feedback_on, law, gate, kicks, activity, t_end_ms):
-    """Feedback (gated), kicks, one network step, activity and efforts; returns the newest active module or -1.
+#: Where each float argument of the two kernels lies in their ``scalars`` array. The floats travel in an array
+#: because the kernels compiled ahead of time receive a float argument corrupted on armhf, and an array intact
+#: (docs/hardware.md, "ARM"): dt (ms), k_p (pA), the effort's full scale (mV), the kick's amplitude (pA), the
+#: activity window (ms), and the time (ms) at the end of the step (``closed_loop_step``) or before the first
+#: sub-step (``closed_loop_substeps``).
+DT, K_P, FULL_SCALE, KICK_PA, WINDOW_MS, T_MS = range(6)
+N_SCALARS = T_MS + 1
 
-    ``state`` (v, u, x, y) and ``net`` (params, colptr, rows, gdata, work) as
-    ``kernels.advance`` takes them; ``out`` (i_ext pA, spiked, spike_frac,
-    efforts) receives the step's results; ``law`` is ``ControllerLaw.kernel_args``;
-    ``gate`` (on, module of each E1 or -1, feedback held off until ms);
-    ``kicks`` (steps left per cell, amplitude pA); ``activity`` (E2 cells, their
-    last two spike times ms, window ms, active flags) as ``update_activity``.
-    """
+
+@njit(cache=True)
+def _floats(scalars):
+    return scalars[DT], scalars[K_P], scalars[FULL_SCALE], scalars[KICK_PA], scalars[WINDOW_MS]
+
+
+@njit(cache=True)
+def _step(z, state, net, out, feedback_on, law, gate, kick_left, activity, floats, t_end_ms):
+    dt, k_p, full_scale, kick_pa, window_ms = floats
     v, u, x, y = state
     params, colptr, rows, gdata, work = net
     i_ext, spiked, frac, efforts = out
-    targets, ext, flex, extensors, flexors, vr_ext, vr_flex, full_scale = law
+    targets, ext, flex, extensors, flexors, vr_ext, vr_flex = law
     gate_on, cell_module, hold_until = gate
-    kick_left, kick_pA = kicks
-    e2_cells, last_e2, window_ms, active = activity
+    e2_cells, last_e2, active = activity
     if feedback_on:
         feedback_kernel(z, k_p, targets, ext, flex, i_ext)
         if gate_on:
@@ -83,7 +88,7 @@ def closed_loop_step(z, state, net, dt, out, k_p, feedback_on, law, gate, kicks,
         i_ext[:] = 0.0
     for i in range(i_ext.shape[0]):
         if kick_left[i] > 0:
-            i_ext[i] += kick_pA
+            i_ext[i] += kick_pa
             kick_left[i] -= 1
     kernels.advance(v, u, x, y, params, colptr, rows, gdata, i_ext, dt, work, spiked, frac)
     newest = update_activity(spiked, e2_cells, last_e2, t_end_ms, window_ms, active)
@@ -92,21 +97,38 @@ def closed_loop_step(z, state, net, dt, out, k_p, feedback_on, law, gate, kicks,
 
 
 @njit(cache=True)
-def closed_loop_substeps(n, z, state, net, dt, out, k_p, feedback_on, law, gate, kicks, activity, t0_ms, seen):
+def closed_loop_step(z, state, net, out, feedback_on, law, gate, kick_left, activity, scalars):
+    """Feedback (gated), kicks, one network step, activity and efforts; returns the newest active module or -1.
+
+    ``state`` (v, u, x, y) and ``net`` (params, colptr, rows, gdata, work) as
+    ``kernels.advance`` takes them; ``out`` (i_ext pA, spiked, spike_frac,
+    efforts) receives the step's results; ``law`` is ``ControllerLaw.kernel_args``;
+    ``gate`` (on, module of each E1 or -1, feedback held off until ms);
+    ``kick_left`` steps of kick left per cell; ``activity`` (E2 cells, their
+    last two spike times ms, active flags) as ``update_activity``; ``scalars``
+    the floats, at ``DT`` ... ``T_MS`` (the time at the end of the step).
+    """
+    return _step(z, state, net, out, feedback_on, law, gate, kick_left, activity, _floats(scalars), scalars[T_MS])
+
+
+@njit(cache=True)
+def closed_loop_substeps(n, z, state, net, out, feedback_on, law, gate, kick_left, activity, scalars, seen):
     """``n`` steps of ``closed_loop_step`` with the same extensions ``z``: the robot read once a control period.
 
-    ``seen`` (spiked, spike_frac) receives which cells spiked in any of the
-    steps and when their first spike came (fraction of the ``n`` steps);
-    returns the newest active module at the end, or -1.
+    ``scalars[T_MS]`` is the time before the first step. ``seen`` (spiked,
+    spike_frac) receives which cells spiked in any of the steps and when their
+    first spike came (fraction of the ``n`` steps); returns the newest active
+    module at the end, or -1.
     """
     spiked, frac = out[1], out[2]
     seen_spiked, seen_frac = seen
     seen_spiked[:] = False
     seen_frac[:] = 0.0
+    floats, t0_ms = _floats(scalars), scalars[T_MS]
     newest = -1
     for k in range(n):
-        module = closed_loop_step(
-            z, state, net, dt, out, k_p, feedback_on, law, gate, kicks, activity, t0_ms + (k + 1) * dt
+        module = _step(
+            z, state, net, out, feedback_on, law, gate, kick_left, activity, floats, t0_ms + (k + 1) * floats[0]
         )
         if module >= 0:
             newest = module
@@ -156,10 +178,16 @@ class CpgController:
         # The kernel's argument groups, built once (the arrays inside change in place).
         sim = self.sim
         self._out = (self._i_ext, sim.spiked, sim.spike_frac, self.efforts)
-        self._law = (*self.law.kernel_args(), self.law.effort_full_scale_mV)
+        self._law = self.law.kernel_args()
         self._gate = (self.gate_active, self._cell_module, self._hold_until)
-        self._kicks = (self._kick_left, KICK_AMPLITUDE_PA)
-        self._activity = (self._e2, self._last_e2, ACTIVE_WINDOW_MS, self.active)
+        self._activity = (self._e2, self._last_e2, self.active)
+        self._scalars = np.zeros(N_SCALARS)
+        self._scalars[[DT, FULL_SCALE, KICK_PA, WINDOW_MS]] = (
+            self.sim.dt_ms,
+            self.law.effort_full_scale_mV,
+            KICK_AMPLITUDE_PA,
+            ACTIVE_WINDOW_MS,
+        )
         # What the last ``step`` spiked over all its sub-steps (``step(z, substeps)`` with substeps > 1).
         self._seen = (np.zeros(net.n_cells, dtype=np.bool_), np.zeros(net.n_cells))
         self._substeps = 1
@@ -247,23 +275,26 @@ class CpgController:
         """
         sim = self.sim
         self._substeps = substeps
+        scalars = self._scalars
+        scalars[K_P] = self.law.k_p_pA
         args = (
             np.asarray(z, dtype=np.float64),
             sim.state_vars,
             sim.kernel_network,
-            sim.dt_ms,
             self._out,
-            self.law.k_p_pA,
             self.feedback,
             self._law,
             self._gate,
-            self._kicks,
+            self._kick_left,
             self._activity,
+            scalars,
         )
         if substeps > 1:
-            newest = closed_loop_substeps(substeps, *args, sim.steps * sim.dt_ms, self._seen)
+            scalars[T_MS] = sim.steps * sim.dt_ms
+            newest = closed_loop_substeps(substeps, *args, self._seen)
         else:
-            newest = closed_loop_step(*args, (sim.steps + 1) * sim.dt_ms)
+            scalars[T_MS] = (sim.steps + 1) * sim.dt_ms
+            newest = closed_loop_step(*args)
         sim.steps += substeps
         sim.t_ms = sim.steps * sim.dt_ms
         if newest >= 0:
