@@ -48,6 +48,4 @@ def theil_sen(y: np.ndarray, x: np.ndarray, alpha: float = 0.95) -> tuple[float,
         return slope, np.nan, np.nan
     upper = min(int(np.round((slopes.size - reach) / 2.0)), slopes.size - 1)
     lower = max(int(np.round((slopes.size + reach) / 2.0)) - 1, 0)
-    if not (0 <= lower < slopes.size and 0 <= upper < slopes.size):
-        return slope, np.nan, np.nan
     return slope, float(slopes[lower]), float(slopes[upper])
