@@ -314,7 +314,14 @@ def test_the_recordings_tab_lists_the_runs_with_their_length_and_size_and_downlo
     page.get_by_role("tab", name="Recordings").click()
     listing = page.locator(".cpgbot-recordings")
     listing.get_by_role("link", name="zip").first.wait_for(timeout=30_000)
-    text = listing.inner_text()
+
+    # A recording begun a moment ago (an earlier test restarted the robot) is listed before its first segment is
+    # written, its length "?": the tab refreshes every 10 s, so give it three refreshes to show one.
+    def with_a_length():
+        text = listing.inner_text()
+        return text if re.search(r"\d+ s\b", text) else None
+
+    text = wait_until(with_a_length, 30) or listing.inner_text()
     name = httpx.get(f"{served.url}/api/recordings").json()[0]["name"]
     assert name in text and re.search(r"\d+ s\b", text) and "MB" in text, text
     assert re.search(r"free on the server's disk, about \d+ min more at the newest one's rate", text), text
