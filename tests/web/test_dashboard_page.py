@@ -411,7 +411,9 @@ def test_a_recording_replays_in_the_plots_with_a_time_scrubber(chromium, served)
     scrubber = page.get_by_text("Time (s)").locator("xpath=following::input[@type='text' or not(@type)][1]")
     scrubber.fill("2")
     scrubber.press("Enter")
-    deadline = time.monotonic() + 10
+    # 30 s, as for every click's way to the server (server_state_after_a_click): on this machine's software
+    # WebGL an input reached the server 1-26 s after it was made (docs/dashboard.md, slow clients).
+    deadline = time.monotonic() + 30
     while (state := replay_state())[0] != pytest.approx(2.0, abs=0.05) or state[2] != "paused":
         assert time.monotonic() < deadline, state
         time.sleep(0.2)
