@@ -72,11 +72,15 @@ class SafetyMonitor:
     """Per-step checks of readings and efforts (stateful: it remembers the last reading).
 
     Written with plain floats: for four actuators that is several times
-    faster than numpy, and it runs every step.
+    faster than numpy, and it runs every control period. The common case
+    (nothing wrong) is a few comparisons per actuator: on a 1 GHz Cortex-A8
+    every microsecond here is about twenty (docs/hardware.md, "The step
+    budget").
     """
 
     def __init__(self, limits: SafetyLimits | None = None) -> None:
         self.limits = limits or SafetyLimits()
+        self._low, self._high = -self.limits.range_margin, 1.0 + self.limits.range_margin
         self.reset()
 
     def reset(self) -> None:
@@ -85,58 +89,57 @@ class SafetyMonitor:
         self._driven_ms = [0.0] * N_ACTUATORS
 
     def check(self, z: np.ndarray, efforts: np.ndarray, dt_ms: float, t_ms: float | None = None) -> np.ndarray:
-        """Efforts (4,) safe to apply for reading ``z`` (4,), or raise SafetyFault."""
-        lim = self.limits
-        zs = [float(v) for v in z]
-        es = [float(e) for e in efforts]
-        if len(zs) != N_ACTUATORS or len(es) != N_ACTUATORS:
-            raise SafetyFault(Fault("shape", f"got {len(zs)} readings and {len(es)} efforts; need 4 each", None, t_ms))
-        low, high = -lim.range_margin, 1.0 + lim.range_margin
-        for a, value in enumerate(zs):
-            if not (low <= value <= high):  # also catches NaN
+        """Efforts (4,) safe to apply for reading ``z`` (4,) after ``dt_ms`` of driving, or raise SafetyFault."""
+        z, efforts = np.asarray(z, dtype=np.float64), np.asarray(efforts, dtype=np.float64)
+        if z.shape != (N_ACTUATORS,) or efforts.shape != (N_ACTUATORS,):
+            message = f"got readings of shape {z.shape} and efforts of shape {efforts.shape}; need 4 each"
+            raise SafetyFault(Fault("shape", message, None, t_ms))
+        zs, es = z.tolist(), efforts.tolist()
+        lim, low, high = self.limits, self._low, self._high
+        for a in range(N_ACTUATORS):
+            if not (low <= zs[a] <= high):  # also catches NaN
                 raise SafetyFault(
-                    Fault("sensor_range", f"actuator {a + 1}: reading {value!r} is outside [0, 1]", a + 1, t_ms)
+                    Fault("sensor_range", f"actuator {a + 1}: reading {zs[a]!r} is outside [0, 1]", a + 1, t_ms)
                 )
-        for a, value in enumerate(es):
-            if not math.isfinite(value):
-                raise SafetyFault(Fault("effort", f"actuator {a + 1}: controller gave effort {value!r}", a + 1, t_ms))
+        for a in range(N_ACTUATORS):
+            if not math.isfinite(es[a]):
+                raise SafetyFault(Fault("effort", f"actuator {a + 1}: controller gave effort {es[a]!r}", a + 1, t_ms))
         last = self._last
         if last is None:
             self._reference = list(zs)
         else:
+            max_jump = lim.max_jump
             for a in range(N_ACTUATORS):
                 jump = abs(zs[a] - last[a])
-                if jump > lim.max_jump:
+                if jump > max_jump:
                     message = (
                         f"actuator {a + 1}: reading jumped by {jump:.3f} of the stroke in one step "
-                        f"(at most {lim.max_jump} is credible)"
+                        f"(at most {max_jump} is credible)"
                     )
                     raise SafetyFault(Fault("sensor_jump", message, a + 1, t_ms))
         self._last = zs
-        safe = []
+        reference, driven_ms = self._reference, self._driven_ms
+        soft_min, soft_max, threshold = lim.soft_min, lim.soft_max, lim.drive_threshold
         for a in range(N_ACTUATORS):
-            e = min(1.0, max(-1.0, es[a]))
+            position = zs[a]
+            e = es[a]
+            e = 1.0 if e > 1.0 else -1.0 if e < -1.0 else e
             # Soft stroke limits: no drive further into an end stop.
-            if (zs[a] >= lim.soft_max and e > 0.0) or (zs[a] <= lim.soft_min and e < 0.0):
+            if (position >= soft_max and e > 0.0) or (position <= soft_min and e < 0.0):
                 e = 0.0
+            es[a] = e
             # Stuck sensor: time spent driving without the reading moving.
-            if abs(zs[a] - self._reference[a]) >= lim.stuck_change:
-                self._reference[a] = zs[a]
-                self._driven_ms[a] = 0.0
-            if abs(e) > lim.drive_threshold:
-                self._driven_ms[a] += dt_ms
-                if self._driven_ms[a] > lim.stuck_ms:
-                    raise SafetyFault(
-                        Fault(
-                            "sensor_stuck",
-                            f"actuator {a + 1}: driven for {self._driven_ms[a]:.0f} "
-                            f"ms but the reading stayed at {zs[a]:.3f}",
-                            a + 1,
-                            t_ms,
-                        )
+            if abs(position - reference[a]) >= lim.stuck_change:
+                reference[a] = position
+                driven_ms[a] = 0.0
+            if abs(e) > threshold:
+                driven_ms[a] += dt_ms
+                if driven_ms[a] > lim.stuck_ms:
+                    message = (
+                        f"actuator {a + 1}: driven for {driven_ms[a]:.0f} ms but the reading stayed at {position:.3f}"
                     )
-            safe.append(e)
-        return np.array(safe)
+                    raise SafetyFault(Fault("sensor_stuck", message, a + 1, t_ms))
+        return np.array(es)
 
     def check_lateness(self, lateness_ms: float, t_ms: float | None = None) -> None:
         """Raise SafetyFault when the loop missed its deadline by more than the watchdog bound."""

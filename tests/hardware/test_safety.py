@@ -41,3 +41,21 @@ def test_unsafe_limits_are_rejected():
         SafetyLimits(pwm_limit=0.8)
     with pytest.raises(ValueError, match="watchdog_ms"):
         SafetyLimits(watchdog_ms=-1.0)
+
+
+@pytest.mark.parametrize(
+    ("readings", "efforts"),
+    [(np.full(3, 0.5), np.zeros(4)), (np.full((2, 2), 0.5), np.zeros(4)), (np.full(4, 0.5), np.zeros((4, 1)))],
+)
+def test_readings_or_efforts_of_the_wrong_shape_are_a_fault_naming_both_shapes(readings, efforts):
+    with pytest.raises(SafetyFault, match=r"shape \(.*\) and efforts of shape \(.*\); need 4 each") as info:
+        SafetyMonitor().check(readings, efforts, 0.5)
+    assert info.value.fault.kind == "shape"
+
+
+def test_a_nan_effort_is_a_fault_and_plain_lists_are_checked_as_arrays():
+    monitor = SafetyMonitor()
+    np.testing.assert_array_equal(monitor.check([0.5] * 4, [0.3, -2.0, 0.0, 1.5], 0.5), [0.3, -1.0, 0.0, 1.0])
+    with pytest.raises(SafetyFault) as info:
+        monitor.check([0.5] * 4, [0.3, 0.0, np.nan, 0.0], 0.5)
+    assert info.value.fault.kind == "effort" and info.value.fault.actuator == 3
