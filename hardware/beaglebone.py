@@ -13,6 +13,7 @@ from __future__ import annotations
 import atexit
 import contextlib
 import errno
+import math
 import os
 import signal
 import threading
@@ -237,7 +238,7 @@ class BeagleBoneRobot:
 
     def read_positions(self) -> np.ndarray:
         """Extensions z (4,) from the potentiometers (not clipped: the safety layer judges range)."""
-        z = np.empty(N_ACTUATORS)
+        z = []
         for a, fd in enumerate(self._adc_fds):
             try:
                 raw = float(os.pread(fd, 16, 0))
@@ -246,31 +247,35 @@ class BeagleBoneRobot:
                 message = f"actuator {a + 1}: ADC channel {self.config.adc_channels[a]} unreadable: {error}"
                 raise RobotFault(message, "sensor_unreadable", a + 1) from error
             offset, span = self._scale[a]
-            z[a] = (raw - offset) / span
-        return z
+            z.append((raw - offset) / span)
+        return np.array(z)
 
     def apply_efforts(self, efforts: np.ndarray) -> None:
         """Direction pin from the sign, duty = |effort| x pwm_limit x period (ns); unchanged values stay unwritten."""
-        values = [float(e) for e in efforts]
-        if len(values) != N_ACTUATORS or not all(np.isfinite(values)):
+        # Plain floats and locals: this runs every control period, and on the board's in-order core each
+        # attribute look-up and numpy call here is about twenty times its cost on a PC.
+        values = np.asarray(efforts, dtype=np.float64)
+        if values.shape != (N_ACTUATORS,) or not all(map(math.isfinite, values.tolist())):
             self.stop()
             raise RobotFault(f"efforts {efforts!r}: need {N_ACTUATORS} finite values in [-1, 1]")
         with self._lock:
             if self._closed:
                 return
-            for a, e in enumerate(values):
-                e = min(1.0, max(-1.0, e))
-                duty = int(round(abs(e) * self.pwm_limit * self.period_ns))
-                level = self.config.extend_level if e >= 0 else 1 - self.config.extend_level
-                if duty and level != self._last_level[a]:
-                    if self._last_duty[a]:
+            limit, period_ns, extend = self.pwm_limit, self.period_ns, self.config.extend_level
+            last_duty, last_level = self._last_duty, self._last_level
+            for a, e in enumerate(values.tolist()):
+                e = 1.0 if e > 1.0 else -1.0 if e < -1.0 else e
+                duty = int(round(abs(e) * limit * period_ns))
+                level = extend if e >= 0 else 1 - extend
+                if duty and level != last_level[a]:
+                    if last_duty[a]:
                         self._write_duty(a, 0)  # never reverse under power
-                        self._last_duty[a] = 0
+                        last_duty[a] = 0
                     self._gpio.set(a, level)
-                    self._last_level[a] = level
-                if duty != self._last_duty[a]:
+                    last_level[a] = level
+                if duty != last_duty[a]:
                     self._write_duty(a, duty)
-                    self._last_duty[a] = duty
+                    last_duty[a] = duty
 
     def _write_duty(self, actuator: int, duty_ns: int) -> None:
         # One store of the whole value, newline-terminated, as sysfs takes it. A driver that refuses it fails the

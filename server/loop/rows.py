@@ -78,6 +78,8 @@ class RowBuffer:
         self.sinks = list(sinks or [])
         self._block = np.empty((BLOCK_ROWS, self.layout.width))
         self._row = 0
+        lay = self.layout  # its slices once, not per row: a row is written every control period
+        self._slices = (lay.step, lay.t_ms, lay.state, lay.spikes, lay.z, lay.efforts, lay.x_cm)
 
     def __bool__(self) -> bool:
         return bool(self.sinks)
@@ -94,16 +96,15 @@ class RowBuffer:
         x_cm: float,
     ) -> None:
         """One step's row: ``state`` (4, n_cells), spike flags and fractions (n_cells,), z, efforts (4,)."""
-        row, lay = self._block[self._row], self.layout
-        row[lay.step] = step
-        row[lay.t_ms] = t_ms
-        row[lay.state] = state.ravel()
-        spikes = row[lay.spikes]
-        spikes[:] = spiked
-        spikes += spike_frac
-        row[lay.z] = z
-        row[lay.efforts] = efforts
-        row[lay.x_cm] = x_cm
+        row = self._block[self._row]
+        step_at, t_at, state_at, spikes_at, z_at, efforts_at, x_cm_at = self._slices
+        row[step_at] = step
+        row[t_at] = t_ms
+        row[state_at] = state.ravel()
+        np.add(spiked, spike_frac, out=row[spikes_at])
+        row[z_at] = z
+        row[efforts_at] = efforts
+        row[x_cm_at] = x_cm
         self._row += 1
         if self._row == BLOCK_ROWS:
             self.flush()
