@@ -95,6 +95,7 @@ class Runtime:
         self.events: deque[dict] = deque(maxlen=EVENTS_KEPT)
         self._event_ids = itertools.count(1)
         self._simulated = isinstance(self.robot, SimulatedRobot)
+        #: Control periods per frame.
         self._frame_every = max(1, round(frame_every_ms / self.period_ms))
         self._commands: deque[tuple[Command, object]] = deque()
         self._lock = threading.RLock()  # guards the motors: stop vs apply
@@ -303,7 +304,7 @@ class Runtime:
         if self.row_buffer:
             x_cm = robot.pose.x_cm if self._simulated else np.nan
             self.row_buffer.append(self.steps, cpg.t_ms, cpg.state, cpg.spiked, cpg.spike_frac, z, safe, x_cm)
-        if self.steps % self._frame_every == 0 and self.publisher:
+        if (self.steps // self.io_every) % self._frame_every == 0 and self.publisher:  # counted in periods
             self._publish()
 
     def _apply_command(self, command: Command, value) -> None:

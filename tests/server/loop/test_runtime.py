@@ -189,3 +189,17 @@ def test_parameters_set_while_faulted_or_stopped_take_effect_and_are_recorded():
         assert runtime.events[-1]["k_p_pA"] == 120.0
     finally:
         runtime.close()
+
+
+@pytest.mark.parametrize("io_every", [1, 2, 3, 6, 8, 16])
+def test_frames_come_about_every_10_ms_whatever_the_control_period(io_every):
+    # A frame costs the loop more than a control period's whole model step on the board's core; at 4 ms periods
+    # (io_every 8) it used to publish every period, 2.5 times the dashboard's rate.
+    runtime = Runtime(SimulatedRobot(), realtime=False, io_every=io_every)
+    frames = runtime.subscribe(maxlen=10_000)
+    runtime.run_steps(4000)  # 2 s
+    period_ms = 0.5 * io_every
+    spacing = np.diff([frame.t_ms for frame in frames.frames])
+    expected = max(1, round(10.0 / period_ms)) * period_ms
+    np.testing.assert_allclose(spacing, expected)
+    assert 7.5 <= expected <= 12.0
