@@ -7,8 +7,9 @@ another CPU) for ``--steps`` steps of the reversible CPG, each at its time
 as in the loop, recorder on. Each part of a step is timed on its own: the
 numba kernel, the controller's Python around it, the safety check, the
 four ADC reads, the duty and direction writes (only changed values are
-written: their count per step is printed), the recorder's row and the rest
-of the step. Then the bare system calls (one ADC pread, one duty write)
+written: their count per step is printed), the recorder's row, the frame
+handed to the API through shared memory (one every 10 ms, as the loop
+process does) and the rest of the step. Then the bare system calls (one ADC pread, one duty write)
 and the wake-up of a sleeping Python loop (its CPU time per step). Each
 figure is multiplied by the slowdown assumed for a 1 GHz Cortex-A8 (see
 docs/hardware.md, "The step budget") and summed against the step; with
@@ -42,6 +43,7 @@ import snn.cpg  # noqa: E402
 from benchmarks.common import start_emulated_board  # noqa: E402
 from hardware.beaglebone import BeagleBoneConfig, BeagleBoneRobot  # noqa: E402
 from hardware.safety import SafetyLimits  # noqa: E402
+from server.loop.loop_process import FrameRing  # noqa: E402
 from server.loop.recorder import Recorder  # noqa: E402
 from server.loop.runtime import Runtime  # noqa: E402
 from snn.cpg import CpgController  # noqa: E402
@@ -85,6 +87,10 @@ def step_parts(board_root: Path, steps: int, dt_ms: float, folder: Path, move: b
     # On a real board nothing is driven, so the pots stay put: the stuck-sensor rule would fault at once.
     limits = SafetyLimits() if move else SafetyLimits(stuck_ms=1e12)
     runtime = Runtime(robot, cpg, limits=limits, recorder=recorder, realtime=False, io_every=io_every)
+    # The loop process hands a frame to the API every 10 ms through shared memory: the same sink here.
+    network = cpg.network
+    ring = FrameRing(network.n_cells, len(network.modules))
+    runtime.publisher.attach(lambda frame: ring.write(frame, network.modules))
     if not move:  # the real board: read the pots, write nothing but zero duties
         robot.apply_efforts = lambda efforts: None
     timers = Timers()
@@ -119,6 +125,7 @@ def step_parts(board_root: Path, steps: int, dt_ms: float, folder: Path, move: b
     cpg.step = timers.wrap("controller", cpg.step)
     runtime.safety.check = timers.wrap("safety", runtime.safety.check)
     runtime.row_buffer.append = timers.wrap("recorder_row", runtime.row_buffer.append)
+    runtime._publish = timers.wrap("frame", runtime._publish)
     step = timers.wrap("step", runtime._guarded_step)
     try:
         for _ in range(steps):
@@ -131,6 +138,7 @@ def step_parts(board_root: Path, steps: int, dt_ms: float, folder: Path, move: b
     runtime.stop()
     calls = syscall_us(robot)
     runtime.close()
+    ring.close(unlink=True)
     if state != "running":
         raise RuntimeError(f"the loop faulted while measured: {fault}")
     us = {name: timers.us_per(name, steps) for name in timers.ns}
@@ -142,8 +150,9 @@ def step_parts(board_root: Path, steps: int, dt_ms: float, folder: Path, move: b
         "ADC reads (4)": us["adc_reads"],
         "duty and direction writes": us["outputs"],
         "recorder row": us["recorder_row"],
+        "frame to the API (1 in 10 ms)": us["frame"],
         "rest of the step": us["step"]
-        - sum(us[k] for k in ("controller", "safety", "adc_reads", "outputs", "recorder_row")),  # fmt: skip
+        - sum(us[k] for k in ("controller", "safety", "adc_reads", "outputs", "recorder_row", "frame")),  # fmt: skip
     }
     per_step = {k: v / steps for k, v in writes.items()}
     return {"parts_us": parts, "step_us": us["step"], "writes_per_step": per_step, "bare_call_us": calls}
