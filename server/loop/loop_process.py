@@ -85,24 +85,32 @@ class FrameLayout:
     def width(self) -> int:
         return self.fields["seq_end"].stop
 
+    @cached_property
+    def _places(self) -> tuple:
+        # A quantity of one element by its index, the rest by their slices: this runs in the loop a hundred
+        # times a second, where on the board's core each numpy call costs about twenty times what it does on a PC.
+        f = self.fields
+        names = ("step", "t_ms", "v", "spiked", "active", "module", "positions", "efforts")
+        names += ("direction", "state", "x_cm", "markers_cm", "unix_s")
+        return tuple(f[name].start if f[name].stop - f[name].start == 1 else f[name] for name in names)
+
     def pack(self, row: np.ndarray, frame: Frame, modules: tuple[str, ...]) -> None:
         """Everything of ``frame`` but the seq fields into ``row``."""
-        f = self.fields
-        row[f["step"]] = frame.step
-        row[f["t_ms"]] = frame.t_ms
-        row[f["v"]] = frame.v
-        spiked = row[f["spiked"]]
-        spiked[:] = 0.0
-        spiked[frame.spikes] = 1.0
-        row[f["active"]] = frame.active
-        row[f["module"]] = modules.index(frame.active_module) if frame.active_module else -1
-        row[f["positions"]] = frame.positions
-        row[f["efforts"]] = frame.efforts
-        row[f["direction"]] = DIRECTIONS.index(frame.direction)
-        row[f["state"]] = STATES.index(frame.state)
-        row[f["x_cm"]] = np.nan if frame.x_cm is None else frame.x_cm
-        row[f["markers_cm"]] = np.nan if frame.markers_cm is None else frame.markers_cm.ravel()
-        row[f["unix_s"]] = frame.unix_s
+        step, t_ms, v, spiked, active, module, positions, efforts, direction, state, x_cm, markers = self._places[:12]
+        row[step] = frame.step
+        row[t_ms] = frame.t_ms
+        row[v] = frame.v
+        row[spiked] = 0.0
+        row[spiked.start + np.asarray(frame.spikes, dtype=np.intp)] = 1.0
+        row[active] = frame.active
+        row[module] = modules.index(frame.active_module) if frame.active_module else -1
+        row[positions] = frame.positions
+        row[efforts] = frame.efforts
+        row[direction] = DIRECTIONS.index(frame.direction)
+        row[state] = STATES.index(frame.state)
+        row[x_cm] = np.nan if frame.x_cm is None else frame.x_cm
+        row[markers] = np.nan if frame.markers_cm is None else frame.markers_cm.ravel()
+        row[self._places[12]] = frame.unix_s
 
     def unpack(self, row: np.ndarray, modules: tuple[str, ...]) -> Frame:
         """The ``Frame`` held in ``row`` (a private copy)."""
