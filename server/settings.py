@@ -28,7 +28,7 @@ from hardware.limits import (
     WATCHDOG_MS,
     default_k_p,
 )
-from server.loop.config import LoopConfig, default_spin_us
+from server.loop.config import FRAME_MS, FRAME_MS_MAX, FRAME_MS_MIN, LoopConfig, default_spin_us
 from server.origins import is_loopback
 
 
@@ -95,6 +95,9 @@ class Settings(BaseSettings):
     #: Model steps per read of the robot: the loop reads the pots, checks safety and drives the motors once every
     #: io_every x dt (1: every step). For a board whose step would not fit dt (docs/hardware.md).
     io_every: int = Field(1, ge=1, le=IO_EVERY_MAX)
+    #: Time (ms) between the loop's frames to the stream and the dashboard (100 Hz by default); 20 on one core
+    #: halves what the frames cost the loop and still feeds the stream's default 50 Hz (docs/hardware.md).
+    frame_ms: float = Field(FRAME_MS, ge=FRAME_MS_MIN, le=FRAME_MS_MAX)
     #: CPU the loop keeps to itself (mocap workers stay off it); default the last one, none on one CPU.
     loop_cpu: int | None = Field(default_factory=lambda: _default_loop_cpu())
 
@@ -148,6 +151,7 @@ class Settings(BaseSettings):
             autostart=self.autostart,
             spin_us=self.spin_us,
             io_every=self.io_every,
+            frame_ms=self.frame_ms,
         )
 
     @property

@@ -60,6 +60,13 @@ def serve(
             "more on a board whose step would not fit dt; CPGBOT_IO_EVERY)."
         ),
     ] = None,
+    frame_ms: Annotated[
+        float | None,
+        typer.Option(
+            help="ms between the loop's frames to the stream and the dashboard, 10-100 (default 10: 100 Hz; "
+            "20 on one core; CPGBOT_FRAME_MS)."
+        ),
+    ] = None,
     cors_origin: Annotated[
         list[str] | None,
         typer.Option(help="A further browser origin that may call the API (repeatable), e.g. http://laptop:8080."),
@@ -102,6 +109,7 @@ def serve(
             **({"sysfs_root": board_root} if board_root is not None else {}),
             **({"spin_us": spin_us} if spin_us is not None else {}),
             **({"io_every": io_every} if io_every is not None else {}),
+            **({"frame_ms": frame_ms} if frame_ms is not None else {}),
             **({"allowed_hosts": allowed_host} if allowed_host else {}),
             **({"cors_origins": cors_origin} if cors_origin else {}),
         )

@@ -45,4 +45,5 @@ def build_runtime(config: LoopConfig, realtime_priority: bool = False, cpu: int 
         cpu=cpu,
         spin_us=config.spin_us,
         io_every=config.io_every,
+        frame_ms=config.frame_ms,
     )

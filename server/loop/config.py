@@ -12,8 +12,22 @@ from hardware.limits import DT_DEFAULT_MS, PWM_LIMIT_DEFAULT, WATCHDOG_MS, check
 #: How long (µs) before a deadline a loop with a CPU of its own stops sleeping and spins: wake-ups within a
 #: few µs for 30 % of that CPU.
 SPIN_US = 150.0
+#: Time (ms) between the frames the loop hands to the API and the stream (100 Hz, the stream's highest rate), and
+#: the range a setting may choose: on the board's one core a frame is the dearest part of a control period
+#: (docs/hardware.md, "The step budget"), and 20 ms still feeds the stream's default 50 Hz.
+FRAME_MS = 10.0
+FRAME_MS_MIN, FRAME_MS_MAX = 10.0, 100.0
 #: Events (the operator's actions, faults) kept in memory for the API and the stream; the recorder keeps them all.
 EVENTS_KEPT = 1000
+
+
+def check_frame_ms(value: object) -> float:
+    """``value`` as the time between frames (ms), or ValueError naming the allowed range."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not FRAME_MS_MIN <= value <= FRAME_MS_MAX:
+        raise ValueError(
+            f"frame_ms = {value!r}: give the time between frames in ms, {FRAME_MS_MIN:g} to {FRAME_MS_MAX:g}"
+        )
+    return float(value)
 
 
 def default_spin_us(loop_cpu: int | None) -> float:
@@ -50,11 +64,18 @@ class LoopConfig(BaseModel):
     autostart: bool = False
     #: Model steps per read of the robot: the loop reads, checks and drives once every io_every x dt.
     io_every: int = 1
+    #: Time (ms) between frames to the API (rounded to whole control periods).
+    frame_ms: float = FRAME_MS
 
     @field_validator("io_every")
     @classmethod
     def _io_every(cls, value: int) -> int:
         return check_io_every(value)
+
+    @field_validator("frame_ms")
+    @classmethod
+    def _frame_ms(cls, value: float) -> float:
+        return check_frame_ms(value)
 
     @property
     def k_p(self) -> float:

@@ -31,7 +31,7 @@ from hardware.limits import check_io_every, check_k_p, check_pwm_limit
 from hardware.robot import Fault, Robot, RobotFault
 from hardware.safety import SafetyFault, SafetyLimits, SafetyMonitor
 from hardware.simulated import SimulatedRobot
-from server.loop.config import EVENTS_KEPT, SPIN_US
+from server.loop.config import EVENTS_KEPT, FRAME_MS, SPIN_US, check_frame_ms
 from server.loop.handle import numbered_after
 from server.loop.lateness import LatenessStats
 from server.loop.publisher import Frame, Publisher, Subscription
@@ -41,7 +41,6 @@ from server.loop.scheduling import fine_timer_slack, freeze_heap, pin_thread, re
 from server.loop.states import Command, LoopState
 from snn.cpg import CpgController
 
-FRAME_EVERY_MS = 10.0
 #: How long (s) a stimulus waits for the loop to take it, to say at which step it did.
 STIMULUS_WAIT_S = 0.5
 
@@ -59,7 +58,7 @@ class Runtime:
         limits: SafetyLimits | None = None,
         k_p_pA: float | None = None,
         recorder: Recorder | None = None,
-        frame_every_ms: float = FRAME_EVERY_MS,
+        frame_ms: float = FRAME_MS,
         keep_rows: bool = False,
         realtime_priority: bool = False,
         cpu: int | None = None,
@@ -95,8 +94,9 @@ class Runtime:
         self.events: deque[dict] = deque(maxlen=EVENTS_KEPT)
         self._event_ids = itertools.count(1)
         self._simulated = isinstance(self.robot, SimulatedRobot)
-        #: Control periods per frame.
-        self._frame_every = max(1, round(frame_every_ms / self.period_ms))
+        #: Control periods per frame, and the time between frames (ms) that makes.
+        self._frame_every = max(1, round(check_frame_ms(frame_ms) / self.period_ms))
+        self.frame_ms = self._frame_every * self.period_ms
         self._commands: deque[tuple[Command, object]] = deque()
         self._lock = threading.RLock()  # guards the motors: stop vs apply
         self._thread: threading.Thread | None = None
@@ -209,7 +209,7 @@ class Runtime:
         self._running.clear()
 
     def subscribe(self, maxlen: int = 64) -> Subscription:
-        """Frames from now on (one every ``frame_every_ms``), the oldest dropped past ``maxlen``."""
+        """Frames from now on (one every ``frame_ms``), the oldest dropped past ``maxlen``."""
         return self.publisher.subscribe(maxlen)
 
     def unsubscribe(self, sub: Subscription) -> None:
@@ -243,6 +243,7 @@ class Runtime:
                 "dt_ms": self.dt_ms,
                 "io_every": self.io_every,
                 "period_ms": self.period_ms,
+                "frame_ms": self.frame_ms,
                 **self.stats.summary(),
                 "realtime": self.realtime,
                 "scheduling": self.scheduling,

@@ -203,3 +203,30 @@ def test_frames_come_about_every_10_ms_whatever_the_control_period(io_every):
     expected = max(1, round(10.0 / period_ms)) * period_ms
     np.testing.assert_allclose(spacing, expected)
     assert 7.5 <= expected <= 12.0
+
+
+def test_a_slower_frame_rate_set_for_the_server_reaches_the_loop_and_its_status():
+    from server.loop.build import build_runtime
+    from server.settings import Settings
+
+    runtime = build_runtime(Settings(io_every=8, frame_ms=20.0).loop_config())
+    runtime.realtime = False
+    frames = runtime.subscribe(maxlen=10_000)
+    runtime.run_steps(4000)
+    assert runtime.status()["loop"]["frame_ms"] == 20.0
+    np.testing.assert_allclose(np.diff([frame.t_ms for frame in frames.frames]), 20.0)
+
+
+@pytest.mark.parametrize("value", [5.0, 250.0, float("nan"), True])
+def test_a_frame_time_outside_10_to_100_ms_is_refused_naming_the_range(value):
+    from pydantic import ValidationError
+
+    from server.loop.config import LoopConfig
+    from server.settings import Settings
+
+    with pytest.raises(ValidationError, match="frame_ms"):
+        Settings(frame_ms=value)
+    with pytest.raises(ValidationError, match="frame_ms .* 10 to 100"):
+        LoopConfig(frame_ms=value)
+    with pytest.raises(ValueError, match="frame_ms .* 10 to 100"):
+        Runtime(realtime=False, frame_ms=value)
