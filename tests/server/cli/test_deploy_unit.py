@@ -7,6 +7,7 @@ import typer
 
 from hardware.limits import check_io_every
 from server.cli import app
+from server.loop.config import check_frame_ms
 from tests.server.helpers import ROOT
 
 
@@ -23,7 +24,7 @@ def _command(line: str) -> list[str]:
     return argv[1:]
 
 
-def test_the_unit_starts_a_serve_the_cli_accepts_stopped_and_reading_the_robot_every_8_ms():
+def test_the_unit_starts_a_serve_the_cli_accepts_stopped_reading_the_robot_every_8_ms_and_framing_every_20():
     unit = _unit()
     args = _command(unit["Service"]["ExecStart"])
     command = typer.main.get_command(app)
@@ -31,7 +32,8 @@ def test_the_unit_starts_a_serve_the_cli_accepts_stopped_and_reading_the_robot_e
     params = context.params
     assert args[0] == "serve" and params["robot"] == "beaglebone"
     assert "--autostart" not in args  # the robot starts stopped
-    assert check_io_every(params["io_every"]) == 16  # one Cortex-A8 core: 64 % of it at 16, 84 % at 8
+    assert check_io_every(params["io_every"]) == 16  # one Cortex-A8 core: by estimate 40-57 % of it at 16
+    assert check_frame_ms(params["frame_ms"]) == 20.0  # the stream's default 50 Hz, half the frames' cost
     assert params["record"] is None  # no pyarrow on armhf: asked to record, the loop would refuse to start
     stop = _command(unit["Service"]["ExecStopPost"])
     command.commands["safe-stop"].make_context("safe-stop", stop[1:])
