@@ -27,6 +27,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import random
 import signal
 import sys
 import tempfile
@@ -43,6 +44,7 @@ import snn.cpg  # noqa: E402
 from benchmarks.common import start_emulated_board  # noqa: E402
 from hardware.beaglebone import BeagleBoneConfig, BeagleBoneRobot  # noqa: E402
 from hardware.safety import SafetyLimits  # noqa: E402
+from server.loop.config import FRAME_MS  # noqa: E402
 from server.loop.loop_process import FrameRing  # noqa: E402
 from server.loop.recorder import Recorder  # noqa: E402
 from server.loop.runtime import Runtime  # noqa: E402
@@ -77,17 +79,30 @@ class Timers:
         return self.ns[name] / 1000.0 / steps
 
 
-def step_parts(board_root: Path, steps: int, dt_ms: float, folder: Path, move: bool, io_every: int = 1) -> dict:
+def step_parts(
+    board_root: Path,
+    steps: int,
+    dt_ms: float,
+    folder: Path,
+    move: bool,
+    io_every: int = 1,
+    record: bool = True,
+    frame_ms: float = FRAME_MS,
+) -> dict:
     """µs of each part per control period (``io_every`` model steps) over ``steps`` offline periods of the real
     backend; writes per period."""
     robot = BeagleBoneRobot(BeagleBoneConfig.load(), board_root)
     cpg = CpgController(dt_ms=dt_ms, k_p_pA=150.0)
     period_ms = dt_ms * io_every
-    recorder = Recorder(folder / "recording", cpg.network.labels, period_ms, settings={"robot": "beaglebone"})
+    recorder = None
+    if record:
+        recorder = Recorder(folder / "recording", cpg.network.labels, period_ms, settings={"robot": "beaglebone"})
     # On a real board nothing is driven, so the pots stay put: the stuck-sensor rule would fault at once.
     limits = SafetyLimits() if move else SafetyLimits(stuck_ms=1e12)
-    runtime = Runtime(robot, cpg, limits=limits, recorder=recorder, realtime=False, io_every=io_every)
-    # The loop process hands a frame to the API every 10 ms through shared memory: the same sink here.
+    runtime = Runtime(
+        robot, cpg, limits=limits, recorder=recorder, realtime=False, io_every=io_every, frame_ms=frame_ms
+    )
+    # The loop process hands a frame to the API every frame_ms through shared memory: the same sink here.
     network = cpg.network
     ring = FrameRing(network.n_cells, len(network.modules))
     runtime.publisher.attach(lambda frame: ring.write(frame, network.modules))
@@ -107,7 +122,6 @@ def step_parts(board_root: Path, steps: int, dt_ms: float, folder: Path, move: b
 
     robot._write_duty, robot._gpio.set = count_duty, count_level
     kernel_name = "closed_loop_step" if io_every == 1 else "closed_loop_substeps"
-    kernel = getattr(snn.cpg, kernel_name)
     runtime.start()
     cpg.warm_up(io_every)
     period_s = period_ms / 1000.0
@@ -119,21 +133,42 @@ def step_parts(board_root: Path, steps: int, dt_ms: float, folder: Path, move: b
         time.sleep(max(0.0, deadline - time.perf_counter()))
         runtime._guarded_step()
     writes.update(duty=0, direction=0)
-    setattr(snn.cpg, kernel_name, timers.wrap("kernel", kernel))
-    robot.read_positions = timers.wrap("adc_reads", robot.read_positions)
-    robot.apply_efforts = timers.wrap("outputs", robot.apply_efforts)
-    cpg.step = timers.wrap("controller", cpg.step)
-    runtime.safety.check = timers.wrap("safety", runtime.safety.check)
-    runtime.row_buffer.append = timers.wrap("recorder_row", runtime.row_buffer.append)
-    runtime._publish = timers.wrap("frame", runtime._publish)
-    step = timers.wrap("step", runtime._guarded_step)
+    parts = {
+        "kernel": (snn.cpg, kernel_name),
+        "adc_reads": (robot, "read_positions"),
+        "outputs": (robot, "apply_efforts"),
+        "controller": (cpg, "step"),
+        "safety": (runtime.safety, "check"),
+        "recorder_row": (runtime.row_buffer, "append"),
+        "frame": (runtime, "_publish"),
+    }
+    plain = {name: getattr(owner, attr) for name, (owner, attr) in parts.items()}
+    timed = {name: timers.wrap(name, plain[name]) for name in parts}
+
+    def install(functions: dict) -> None:
+        for name, (owner, attr) in parts.items():
+            setattr(owner, attr, functions[name])
+
+    # A period drawn at random is timed part by part, the others as a whole without the timers: their overhead
+    # (a few µs a period after a sleep) would otherwise be counted as the rest of the period. At random, not
+    # every other one, so that neither half lines up with the frames' cadence.
+    chosen = random.Random(0)
+    whole_ns = whole_periods = timed_periods = 0
     try:
-        for _ in range(steps):
+        while timed_periods < steps or whole_periods < steps:
+            part_by_part = chosen.random() < 0.5
+            install(timed if part_by_part else plain)
             deadline += period_s
             time.sleep(max(0.0, deadline - time.perf_counter()))
-            step()
+            t0 = time.perf_counter_ns()
+            runtime._guarded_step()
+            if part_by_part:
+                timed_periods += 1
+            else:
+                whole_ns += time.perf_counter_ns() - t0
+                whole_periods += 1
     finally:
-        setattr(snn.cpg, kernel_name, kernel)
+        install(plain)
     state, fault = runtime.state, runtime.fault
     runtime.stop()
     calls = syscall_us(robot)
@@ -141,7 +176,8 @@ def step_parts(board_root: Path, steps: int, dt_ms: float, folder: Path, move: b
     ring.close(unlink=True)
     if state != "running":
         raise RuntimeError(f"the loop faulted while measured: {fault}")
-    us = {name: timers.us_per(name, steps) for name in timers.ns}
+    us = {name: timers.us_per(name, timed_periods) for name in timers.ns}
+    whole_us = whole_ns / 1000.0 / whole_periods
     # Each timer holds its own overhead (about 0.15 µs a call); the parts are told apart by subtraction.
     parts = {
         "kernel (numba)": us["kernel"],
@@ -149,13 +185,12 @@ def step_parts(board_root: Path, steps: int, dt_ms: float, folder: Path, move: b
         "safety check": us["safety"],
         "ADC reads (4)": us["adc_reads"],
         "duty and direction writes": us["outputs"],
-        "recorder row": us["recorder_row"],
-        "frame to the API (1 in 10 ms)": us["frame"],
-        "rest of the step": us["step"]
-        - sum(us[k] for k in ("controller", "safety", "adc_reads", "outputs", "recorder_row", "frame")),  # fmt: skip
+        "recorder row": us.get("recorder_row", 0.0),
+        f"frames to the API (1 in {runtime.frame_ms:g} ms)": us["frame"],
     }
-    per_step = {k: v / steps for k, v in writes.items()}
-    return {"parts_us": parts, "step_us": us["step"], "writes_per_step": per_step, "bare_call_us": calls}
+    parts["rest of the period"] = whole_us - sum(us[k] for k in us if k != "kernel")
+    per_step = {k: v / (timed_periods + whole_periods) for k, v in writes.items()}  # counted in both halves
+    return {"parts_us": parts, "step_us": whole_us, "writes_per_step": per_step, "bare_call_us": calls}
 
 
 def syscall_us(robot: BeagleBoneRobot, repeats: int = 20000) -> dict:
@@ -193,6 +228,8 @@ def main() -> None:
     parser.add_argument("--dt-ms", type=float, default=0.5)
     parser.add_argument("--board-root", type=Path, default=None, help="a real board's sysfs (default: emulated)")
     parser.add_argument("--io-every", type=int, default=1, help="model steps per read of the robot")
+    parser.add_argument("--frame-ms", type=float, default=FRAME_MS, help="ms between frames to the API")
+    parser.add_argument("--no-record", action="store_true", help="no recorder (as on armhf: no pyarrow)")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         emulator = None
@@ -203,7 +240,9 @@ def main() -> None:
         try:
             periods = max(1, args.steps // args.io_every)
             moving = emulator is not None
-            measured = step_parts(board_root, periods, args.dt_ms, Path(tmp), moving, args.io_every)
+            measured = step_parts(
+                board_root, periods, args.dt_ms, Path(tmp), moving, args.io_every, not args.no_record, args.frame_ms
+            )
         finally:
             if emulator is not None:
                 emulator.send_signal(signal.SIGTERM)
