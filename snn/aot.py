@@ -5,8 +5,9 @@
 ``snn/_loop_kernels*.so``, for the argument types the JIT itself infers on a warm-up run. The module carries a
 digest of the model's sources: a module older than the sources is not used (the loop falls back to numba's JIT
 and says so), so an edited kernel can never run in its old form. A build is kept only when the compiled kernels
-give the JIT's numbers bit for bit on this machine (``disagreement``): on 32-bit ARM they did not (pycc's
-argument passing, docs/hardware.md), and a loop on wrong dynamics would still walk, wrongly.
+give the JIT's numbers bit for bit on this machine (``disagreement``): on 32-bit ARM they once did not (pycc
+passed float arguments corrupted there, so the kernels now take their floats in an array; docs/hardware.md), and
+a loop on wrong dynamics would still walk, wrongly. The check stays as the guard against the next such fault.
 """
 
 from __future__ import annotations
@@ -52,7 +53,8 @@ class KernelsDisagree(RuntimeError):
 
 
 @contextmanager
-def _kernels_of(module):
+def kernels_of(module):
+    """While inside, ``snn.cpg`` steps with ``module``'s two kernels (None: the JIT's, as it does anyway)."""
     from snn import cpg
 
     saved = cpg.closed_loop_step, cpg.closed_loop_substeps
@@ -72,7 +74,7 @@ def _walk(module, substeps: int, periods: int):
     from snn import cpg
     from snn.circuits import reversible_cpg
 
-    with _kernels_of(module):
+    with kernels_of(module):
         controller = cpg.CpgController(reversible_cpg())
         controller.start()
         voltages, efforts = [], []

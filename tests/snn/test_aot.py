@@ -37,12 +37,11 @@ def walk(substeps: int, periods: int) -> tuple[np.ndarray, str]:
 
 
 @pytest.mark.parametrize("substeps", [1, 8])
-def test_the_compiled_kernels_walk_and_reverse_the_robot_exactly_as_the_jit(compiled, monkeypatch, substeps):
+def test_the_compiled_kernels_walk_and_reverse_the_robot_exactly_as_the_jit(compiled, substeps):
     periods = 16_000 // substeps  # 8 s of model time, a stimulus half way
     jit_v, jit_direction = walk(substeps, periods)
-    monkeypatch.setattr(cpg, "closed_loop_step", compiled.closed_loop_step)
-    monkeypatch.setattr(cpg, "closed_loop_substeps", compiled.closed_loop_substeps)
-    aot_v, aot_direction = walk(substeps, periods)
+    with aot.kernels_of(compiled):
+        aot_v, aot_direction = walk(substeps, periods)
     assert jit_v.std() > 1.0  # the network fired: a test of something
     np.testing.assert_array_equal(aot_v, jit_v)
     assert aot_direction == jit_direction == "reverse"
