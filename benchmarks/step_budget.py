@@ -1,22 +1,26 @@
-"""What one 0.5 ms step of the loop costs on the BeagleBone backend, part by part, and what that makes on a
+"""What one control period of the loop costs on the BeagleBone backend, part by part, and what that makes on a
 Cortex-A8.
 
 The real backend (hardware/beaglebone.py) walks an emulated board
 (``cpgbot emulate-board``, its tree on tmpfs as sysfs is in memory, on
-another CPU) for ``--steps`` steps of the reversible CPG, each at its time
-as in the loop, recorder on. Each part of a step is timed on its own: the
+another CPU) for ``--steps`` model steps of the reversible CPG, each
+control period at its time as in the loop, recorder on (``--no-record``:
+off, as on armhf). Periods drawn at random are timed part by part: the
 numba kernel, the controller's Python around it, the safety check, the
 four ADC reads, the duty and direction writes (only changed values are
-written: their count per step is printed), the recorder's row, the frame
-handed to the API through shared memory (one every 10 ms, as the loop
-process does) and the rest of the step. Then the bare system calls (one ADC pread, one duty write)
-and the wake-up of a sleeping Python loop (its CPU time per step). Each
-figure is multiplied by the slowdown assumed for a 1 GHz Cortex-A8 (see
-docs/hardware.md, "The step budget") and summed against the step; with
-``--io-every N`` against the control period of N steps, in which the robot
-is read and driven once and the kernel runs its N steps in one call.
+written: their count per period is printed), the recorder's row and the
+frames handed to the API through shared memory (one every ``--frame-ms``,
+as the loop process does). The other periods are timed whole, without the
+timers, and the rest of the period is the whole less the parts. Then the
+bare system calls (one ADC pread, one duty write) and the wake-up of a
+sleeping Python loop (its CPU time per period). Each figure is multiplied
+by the slowdown assumed for a 1 GHz Cortex-A8 (see docs/hardware.md, "The
+step budget") and summed against the control period of ``--io-every``
+steps, in which the robot is read and driven once and the kernel runs its
+steps in one call.
 
-    .venv/bin/python benchmarks/step_budget.py [--steps 40000] [--dt-ms 0.5] [--io-every 1]
+    .venv/bin/python benchmarks/step_budget.py [--steps 40000] [--dt-ms 0.5] [--io-every 1] [--frame-ms 10]
+        [--no-record]
 
 On the board itself, ``--board-root /sys`` measures the real files
 instead: it reads the pots and writes only zero duties (nothing moves).

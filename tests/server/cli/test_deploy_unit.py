@@ -32,7 +32,7 @@ def test_the_unit_starts_a_serve_the_cli_accepts_stopped_reading_the_robot_every
     params = context.params
     assert args[0] == "serve" and params["robot"] == "beaglebone"
     assert "--autostart" not in args  # the robot starts stopped
-    assert check_io_every(params["io_every"]) == 16  # one Cortex-A8 core: by estimate 40-57 % of it at 16
+    assert check_io_every(params["io_every"]) == 16  # one Cortex-A8 core: by estimate 42 % of it at 16
     assert check_frame_ms(params["frame_ms"]) == 20.0  # the stream's default 50 Hz, half the frames' cost
     assert params["record"] is None  # no pyarrow on armhf: asked to record, the loop would refuse to start
     stop = _command(unit["Service"]["ExecStopPost"])
