@@ -98,6 +98,9 @@ class Settings(BaseSettings):
     #: Time (ms) between the loop's frames to the stream and the dashboard (100 Hz by default); 20 on one core
     #: halves what the frames cost the loop and still feeds the stream's default 50 Hz (docs/hardware.md).
     frame_ms: float = Field(FRAME_MS, ge=FRAME_MS_MIN, le=FRAME_MS_MAX)
+    #: The loop's kernels (CPGBOT_KERNELS): auto (compiled ahead of time when current, else numba's JIT), aot
+    #: (the compiled ones or the loop does not start: a board without numba), jit (numba's).
+    kernels: Literal["auto", "aot", "jit"] = "auto"
     #: CPU the loop keeps to itself (mocap workers stay off it); default the last one, none on one CPU.
     loop_cpu: int | None = Field(default_factory=lambda: _default_loop_cpu())
 
@@ -152,6 +155,7 @@ class Settings(BaseSettings):
             spin_us=self.spin_us,
             io_every=self.io_every,
             frame_ms=self.frame_ms,
+            kernels=self.kernels,
         )
 
     @property

@@ -66,6 +66,9 @@ class LoopConfig(BaseModel):
     io_every: int = 1
     #: Time (ms) between frames to the API (rounded to whole control periods).
     frame_ms: float = FRAME_MS
+    #: The loop's kernels: compiled ahead of time when current, else numba's JIT (auto); only the compiled
+    #: ones, the loop refusing to start without them (aot); numba's JIT (jit).
+    kernels: Literal["auto", "aot", "jit"] = "auto"
 
     @field_validator("io_every")
     @classmethod

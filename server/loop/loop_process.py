@@ -11,6 +11,7 @@ thread on the server side. ``LoopProcess`` is a ``RuntimeHandle``.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import multiprocessing
 import multiprocessing.connection
@@ -173,15 +174,18 @@ class FrameRing:
             self.shm.unlink()
 
 
-def _choose_kernels() -> str:
+def _choose_kernels(kernels: str) -> str:
     """Step the model with the kernels compiled ahead of time when they are current (this process then never
-    loads numba and LLVM, about 120 MB); else with numba's JIT. ``CPGBOT_KERNELS=jit`` asks for the JIT."""
+    loads numba and LLVM, about 120 MB); else with numba's JIT (``kernels`` auto). With aot, only the compiled
+    ones (RuntimeError naming why they cannot be used); with jit, numba's JIT."""
     from snn.aot import load
 
-    if os.environ.get("CPGBOT_KERNELS") == "jit":
+    if kernels == "jit":
         return "numba JIT (CPGBOT_KERNELS=jit)"
     compiled, why_not = load()
     if compiled is None:
+        if kernels == "aot":
+            raise RuntimeError(f"CPGBOT_KERNELS=aot, but {why_not}")
         return f"numba JIT: {why_not}"
     os.environ["CPGBOT_AHEAD_OF_TIME_PROCESS"] = "1"  # read by snn.jit, which the model's modules import next
     return "compiled ahead of time (numba not loaded)"
@@ -198,10 +202,14 @@ def _child_main(config_json: str, conn, ring_name: str, parent_pid: int) -> None
         # GIL in Python code is asked to let go after 0.5 ms rather than the default 5 ms.
         realtime_priority(HELPER_PRIORITY)
         sys.setswitchinterval(0.0005)
-    print(f"cpgbot: the loop's kernels: {_choose_kernels()}", file=sys.stderr, flush=True)
-    from server.loop.build import build_runtime  # in the child only: the API's process never loads numba
+    try:
+        print(f"cpgbot: the loop's kernels: {_choose_kernels(config.kernels)}", file=sys.stderr, flush=True)
+        from server.loop.build import build_runtime  # in the child only: the API's process never loads numba
 
-    runtime = build_runtime(config, realtime_priority=config.realtime_priority, cpu=config.loop_cpu)
+        runtime = build_runtime(config, realtime_priority=config.realtime_priority, cpu=config.loop_cpu)
+    except Exception as error:  # noqa: BLE001  (whatever stops the loop from starting, the server names it)
+        conn.send((0, "error", f"{type(error).__name__}: {error}"))
+        raise SystemExit(1) from error
     runtime.oom_protected = spared
     network = runtime.network
     ring = FrameRing(network.n_cells, len(network.modules), name=ring_name)
@@ -294,10 +302,16 @@ class LoopProcess:
         )
         self._proc.start()
         child.close()
-        if not self._conn.poll(START_TIMEOUT_S) or self._conn.recv()[1] != "ready":
+        reply = None
+        with contextlib.suppress(EOFError):  # the child died before it could answer
+            if self._conn.poll(START_TIMEOUT_S):
+                reply = self._conn.recv()
+        if reply is None or reply[1] != "ready":
             self._proc.terminate()
             self._proc.join(timeout=5)
             self._force_off()
+            if reply is not None and reply[1] == "error":
+                raise RuntimeError(f"the loop process did not start: {reply[2]}")
             raise RuntimeError(f"the loop process did not start (exit code {self._proc.exitcode}); see its log")
         self._death = None
         self._child_events_seen = 0

@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 import httpx
+import pytest
 
 from server.loop.config import LoopConfig
 from server.loop.loop_process import LoopProcess
@@ -113,3 +114,30 @@ def test_a_failed_start_up_exits_with_the_reason(tmp_path):
         proc.kill()
     assert proc.returncode != 0
     assert b"not-a-folder" in out  # the reason, with the path
+
+
+def test_a_loop_process_that_cannot_start_says_why_and_leaves_no_motor_driving(tmp_path):
+    # The child's own reason reaches the caller (it used to say only "exit code 1; see its log").
+    root = make_sysfs(tmp_path / "sys")
+    (root / "bus/iio/devices/iio:device0/in_voltage2_raw").unlink()  # a pot's channel is missing
+    config = LoopConfig(robot="beaglebone", sysfs_root=root, realtime_priority=False, autostart=True)
+    with pytest.raises(RuntimeError, match=r"^the loop process did not start: RobotFault: ADC channel 2") as info:
+        LoopProcess(config, reversible_cpg())
+    assert "in_voltage2_raw" in str(info.value)
+    assert duties(root) == [0, 0, 0, 0]
+
+
+def test_kernels_asked_for_ahead_of_time_and_missing_stop_the_loop_naming_why(monkeypatch):
+    import pydantic
+
+    import snn.aot
+    from server.loop.loop_process import _choose_kernels
+    from server.settings import Settings
+
+    monkeypatch.setattr(snn.aot, "load", lambda: (None, "no kernels compiled ahead of time in snn (make builds them)"))
+    with pytest.raises(RuntimeError, match=r"^CPGBOT_KERNELS=aot, but no kernels compiled ahead of time in snn"):
+        _choose_kernels("aot")
+    assert _choose_kernels("auto").startswith("numba JIT: no kernels compiled ahead of time")
+    monkeypatch.setenv("CPGBOT_KERNELS", "numba")
+    with pytest.raises(pydantic.ValidationError, match=r"kernels\n  Input should be 'auto', 'aot' or 'jit'"):
+        Settings()
