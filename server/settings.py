@@ -90,7 +90,7 @@ class Settings(BaseSettings):
     realtime_priority: bool = True
     #: How long (µs) before each deadline the loop spins instead of sleeping: wake-ups within a few µs, for
     #: spin_us / dt of a core; 0 sleeps all the way (wake-ups some 50-130 µs late, no CPU spent waiting).
-    #: Default: 150 when the loop has a CPU of its own, 0 when it shares the only one.
+    #: Default: 150 when the loop has a CPU of its own, 20 when it shares the only one.
     spin_us: float | None = Field(None, ge=0, le=1000)
     #: Model steps per read of the robot: the loop reads the pots, checks safety and drives the motors once every
     #: io_every x dt (1: every step). For a board whose step would not fit dt (docs/hardware.md).

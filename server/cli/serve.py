@@ -50,7 +50,7 @@ def serve(
         float | None,
         typer.Option(
             help="µs before each deadline the loop spins rather than sleeps (default 150 on a CPU of its own, "
-            "0 on one core; CPGBOT_SPIN_US)."
+            "20 on one core; CPGBOT_SPIN_US)."
         ),
     ] = None,
     io_every: Annotated[

@@ -12,6 +12,9 @@ from hardware.limits import DT_DEFAULT_MS, PWM_LIMIT_DEFAULT, WATCHDOG_MS, check
 #: How long (µs) before a deadline a loop with a CPU of its own stops sleeping and spins: wake-ups within a
 #: few µs for 30 % of that CPU.
 SPIN_US = 150.0
+#: The spin of a loop that shares its only CPU (the BeagleBone Black): short, as every µs spun is taken from the
+#: web server, the dashboard and the mocap worker, but not none, as the wake-up alone is some 10-60 µs late.
+SHARED_SPIN_US = 20.0
 #: Time (ms) between the frames the loop hands to the API and the stream (100 Hz, the stream's highest rate), and
 #: the range a setting may choose: on the board's one core a frame is the dearest part of a control period
 #: (docs/hardware.md, "The step budget"), and 20 ms still feeds the stream's default 50 Hz.
@@ -31,16 +34,17 @@ def check_frame_ms(value: object) -> float:
 
 
 def default_spin_us(loop_cpu: int | None) -> float:
-    """The spin (µs) for a loop pinned to ``loop_cpu``: SPIN_US on a CPU of its own, 0 on a shared one.
+    """The spin (µs) for a loop pinned to ``loop_cpu``: SPIN_US on a CPU of its own, SHARED_SPIN_US on a shared one.
 
     On one core (the BeagleBone Black) every µs spun is taken from the web
-    server, the dashboard and the mocap worker: under ``taskset -c 0`` with a
-    page open for 120 s, a 150 µs spin cost the loop 56 % of the core against
-    26 % for none, overran twice as many steps and doubled /api/status's p99,
-    for the same p99 lateness (120 against 114 µs; benchmarks/realtime.py
-    --cpus 1, docs/hardware.md "One core").
+    server, the dashboard and the mocap worker. Under ``taskset -c 0`` with a
+    page open for 120 s (benchmarks/realtime.py --cpus 1, docs/hardware.md
+    "One core"), a 150 µs spin cost the loop 56 % of the core against 26 %
+    for none and doubled /api/status's p99; in a quieter spell, 20 µs took
+    the loop's p99 lateness from 31 to 18 µs (the C loop's: 25-30) for 24 %
+    of the core against 21 %, and 50 µs to 0.4 µs for 29 %.
     """
-    return SPIN_US if loop_cpu is not None else 0.0
+    return SPIN_US if loop_cpu is not None else SHARED_SPIN_US
 
 
 class LoopConfig(BaseModel):

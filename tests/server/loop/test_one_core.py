@@ -12,7 +12,7 @@ from tests.server.helpers import Server, wait_until
 
 
 def test_the_spin_is_spent_only_where_the_loop_has_a_cpu_of_its_own():
-    assert Settings(loop_cpu=None).spin_us == 0.0
+    assert Settings(loop_cpu=None).spin_us == 20.0  # short: the core is everyone's
     assert Settings(loop_cpu=1).spin_us == 150.0
     assert Settings(loop_cpu=None, spin_us=40.0).spin_us == 40.0  # a choice the user made stays
     with pytest.raises(ValueError, match="spin_us"):
@@ -20,14 +20,14 @@ def test_the_spin_is_spent_only_where_the_loop_has_a_cpu_of_its_own():
 
 
 @pytest.mark.slow
-def test_a_server_confined_to_one_cpu_runs_its_loop_in_real_time_without_pinning_or_spinning(tmp_path):
+def test_a_server_confined_to_one_cpu_runs_its_loop_in_real_time_without_pinning_and_spins_briefly(tmp_path):
     # The server's own spin default (test servers otherwise never spin).
     server = Server(tmp_path, cpus={0}, env={"CPGBOT_SPIN_US": None})
     try:
         status = wait_until(lambda: (s := httpx.get(f"{server.url}/api/status").json())["state"] == "running" and s, 30)
         assert status, "the loop never ran"
         loop = status["loop"]
-        assert loop["spin_us"] == 0.0
+        assert loop["spin_us"] == 20.0
         assert loop["scheduling"].startswith("SCHED_FIFO") or loop["scheduling"].startswith("normal")
         assert "CPU" not in loop["scheduling"]  # not pinned: there is no other CPU for the rest to go to
         assert os.sched_getaffinity(server.loop_pid()) == {0}
