@@ -182,7 +182,7 @@ def step_parts(
         raise RuntimeError(f"the loop faulted while measured: {fault}")
     us = {name: timers.us_per(name, timed_periods) for name in timers.ns}
     whole_us = whole_ns / 1000.0 / whole_periods
-    # Each timer holds its own overhead (about 0.15 µs a call); the parts are told apart by subtraction.
+    # The controller's timer holds the kernel's; the rest is what the untimed periods took beyond the parts.
     parts = {
         "kernel (numba)": us["kernel"],
         "controller Python": us["controller"] - us["kernel"],
@@ -193,8 +193,8 @@ def step_parts(
         f"frames to the API (1 in {runtime.frame_ms:g} ms)": us["frame"],
     }
     parts["rest of the period"] = whole_us - sum(us[k] for k in us if k != "kernel")
-    per_step = {k: v / (timed_periods + whole_periods) for k, v in writes.items()}  # counted in both halves
-    return {"parts_us": parts, "step_us": whole_us, "writes_per_step": per_step, "bare_call_us": calls}
+    per_period = {k: v / (timed_periods + whole_periods) for k, v in writes.items()}  # counted in both halves
+    return {"parts_us": parts, "period_us": whole_us, "writes_per_period": per_period, "bare_call_us": calls}
 
 
 def syscall_us(robot: BeagleBoneRobot, repeats: int = 20000) -> dict:
@@ -254,7 +254,7 @@ def main() -> None:
     period_ms = args.dt_ms * args.io_every
     wake = wakeup_us(period_ms, steps=max(1000, 5000 // args.io_every))
     budget_us = period_ms * 1000.0
-    writes, calls = measured["writes_per_step"], measured["bare_call_us"]
+    writes, calls = measured["writes_per_period"], measured["bare_call_us"]
     kinds = {"kernel (numba)": "kernel", "ADC reads (4)": "syscall", "duty and direction writes": "syscall"}
     rows = [(name, us, A8_SLOWDOWN[kinds.get(name, "python")]) for name, us in measured["parts_us"].items()]
     rows.append(("wake-up (sleep to the deadline)", wake, A8_SLOWDOWN["syscall"]))

@@ -255,7 +255,8 @@ class BeagleBoneRobot:
         # Plain floats and locals: this runs every control period, and on the board's in-order core each
         # attribute look-up and numpy call here is about twenty times its cost on a PC.
         values = np.asarray(efforts, dtype=np.float64)
-        if values.shape != (N_ACTUATORS,) or not all(map(math.isfinite, values.tolist())):
+        floats = values.tolist()
+        if values.shape != (N_ACTUATORS,) or not all(map(math.isfinite, floats)):
             self.stop()
             raise RobotFault(f"efforts {efforts!r}: need {N_ACTUATORS} finite values in [-1, 1]")
         with self._lock:
@@ -263,7 +264,7 @@ class BeagleBoneRobot:
                 return
             limit, period_ns, extend = self.pwm_limit, self.period_ns, self.config.extend_level
             last_duty, last_level = self._last_duty, self._last_level
-            for a, e in enumerate(values.tolist()):
+            for a, e in enumerate(floats):
                 e = 1.0 if e > 1.0 else -1.0 if e < -1.0 else e
                 duty = int(round(abs(e) * limit * period_ns))
                 level = extend if e >= 0 else 1 - extend

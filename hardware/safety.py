@@ -80,7 +80,6 @@ class SafetyMonitor:
 
     def __init__(self, limits: SafetyLimits | None = None) -> None:
         self.limits = limits or SafetyLimits()
-        self._low, self._high = -self.limits.range_margin, 1.0 + self.limits.range_margin
         self.reset()
 
     def reset(self) -> None:
@@ -95,7 +94,8 @@ class SafetyMonitor:
             message = f"got readings of shape {z.shape} and efforts of shape {efforts.shape}; need 4 each"
             raise SafetyFault(Fault("shape", message, None, t_ms))
         zs, es = z.tolist(), efforts.tolist()
-        lim, low, high = self.limits, self._low, self._high
+        lim = self.limits
+        low, high = -lim.range_margin, 1.0 + lim.range_margin
         for a in range(N_ACTUATORS):
             if not (low <= zs[a] <= high):  # also catches NaN
                 raise SafetyFault(

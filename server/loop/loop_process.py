@@ -97,7 +97,8 @@ class FrameLayout:
 
     def pack(self, row: np.ndarray, frame: Frame, modules: tuple[str, ...]) -> None:
         """Everything of ``frame`` but the seq fields into ``row``."""
-        step, t_ms, v, spiked, active, module, positions, efforts, direction, state, x_cm, markers = self._places[:12]
+        step, t_ms, v, spiked, active, module, positions, efforts = self._places[:8]
+        direction, state, x_cm, markers, unix_s = self._places[8:]
         row[step] = frame.step
         row[t_ms] = frame.t_ms
         row[v] = frame.v
@@ -111,7 +112,7 @@ class FrameLayout:
         row[state] = STATES.index(frame.state)
         row[x_cm] = np.nan if frame.x_cm is None else frame.x_cm
         row[markers] = np.nan if frame.markers_cm is None else frame.markers_cm.ravel()
-        row[self._places[12]] = frame.unix_s
+        row[unix_s] = frame.unix_s
 
     def unpack(self, row: np.ndarray, modules: tuple[str, ...]) -> Frame:
         """The ``Frame`` held in ``row`` (a private copy)."""
