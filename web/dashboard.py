@@ -796,6 +796,9 @@ class Dashboard:
         frozen = self.gui_freeze.value
         if lateness is not None and not frozen:
             data = plots.lateness_data(lateness)
+            scales = plots.lateness_scales(data)
+            if scales != self.lateness_plot.scales:  # a new decade, now and then: every poll would redraw it
+                self.lateness_plot.scales = scales
             self.lateness_plot.data = plots.with_events(
                 data, lateness[-1, 0], all_events, 2.0 * float(np.max(data[3])), clock="unix_s"
             )

@@ -267,6 +267,16 @@ def lateness_options() -> dict:
     }
 
 
+def lateness_scales(data: tuple[np.ndarray, ...]) -> dict:
+    """The y range (µs) for ``lateness_data``'s series: from the decade under the lowest p50 to the decade over
+    twice the max, so that the max and the event marks (drawn at twice it) never lie on the plot's top edge."""
+    # uPlot's own log range ends at the decade over the max: a 100 ms stall measured 99.98 ms was drawn on the
+    # border, half clipped, where nobody could see it (seen: a third of 100 ms stalls end just under 1e5 µs).
+    low = 10.0 ** np.floor(np.log10(max(float(np.min(data[1])), LATENESS_FLOOR_US)))
+    high = 10.0 ** np.ceil(np.log10(2.0 * max(float(np.max(data[3])), LATENESS_FLOOR_US)))
+    return x_scale(LATENESS_WINDOW_S) | {"y": {"distr": 3, "log": 10, "range": (low, high)}}
+
+
 def lateness_data(samples: np.ndarray) -> tuple[np.ndarray, ...]:
     """Rows (wall time s, p50, p99, max µs) as the plot's series, each at least ``LATENESS_FLOOR_US``."""
     return (ago(samples[:, 0]), *(np.maximum(samples[:, i], LATENESS_FLOOR_US) for i in range(1, 4)))

@@ -571,4 +571,6 @@ def test_the_lateness_plot_keeps_p50_in_sight_and_apart_from_p99_beside_a_stall(
     height = bottom - top
     assert rows["p50"] - rows["p99"] > 0.05 * height, f"p50 and p99 lie together (rows {rows})"
     assert rows["p99"] > rows["max"], f"the max is below p99 (rows {rows})"
+    # A stall of 100 ms measures 99.9-100.3 ms: just under a decade, uPlot's own range drew it on the top border.
+    assert rows["max"] - top > 0.03 * height, f"the max lies on the plot's top edge (rows {rows}, top {top})"
     page.close()

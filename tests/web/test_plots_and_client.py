@@ -126,6 +126,20 @@ def test_lateness_is_plotted_on_a_log_scale_that_keeps_p50_visible_under_a_large
     assert all("label" in axis for axis in options["axes"])
 
 
+@pytest.mark.parametrize("max_us", [99_981.9, 100_102.1, 999.0, 5.0, 0.0, 4.9e5, 5.1e5])
+def test_the_lateness_max_lies_well_inside_the_plot_never_on_its_top_edge(max_us):
+    # 100 ms stalls measured 99.98 ms and 100.10 ms: uPlot's own range ends at the decade over the max, so the first
+    # was drawn on the top border, half clipped, and the second a decade under it.
+    samples = np.array([[t, 3.0, 25.0, max_us] for t in range(10)])
+    data = plots.lateness_data(samples)
+    low, high = plots.lateness_scales(data)["y"]["range"]
+    top = np.log10(high)
+    assert top - np.log10(max(max_us, plots.LATENESS_FLOOR_US)) >= np.log10(2.0) - 1e-12  # marks at 2x fit too
+    assert top - np.log10(max(max_us, plots.LATENESS_FLOOR_US)) <= 1.0 + np.log10(2.0)  # and no empty decades
+    assert low <= 3.0 < 10 * low and np.log10(low) % 1 == 0 and np.log10(high) % 1 == 0
+    assert plots.lateness_scales(data)["y"]["distr"] == 3
+
+
 def test_the_speed_plot_leaves_a_gap_where_the_camera_lost_the_markers():
     # uPlot draws a line across NaN (viser's typed arrays carry no null): a line through the two lost seconds
     # showed a speed nobody measured. The speed is drawn as marks, so the gap stays empty.
