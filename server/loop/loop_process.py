@@ -50,7 +50,7 @@ class FrameLayout:
 
     A row is: seq, step, t_ms, v[n], spiked[n], active[m], active module
     (-1 none), positions[4], efforts[4], direction, state, x_cm (NaN none),
-    markers_cm[6] (NaN none), unix_s, seq again. A row is valid when both seq agree.
+    markers_cm[6] (NaN none), unix_s. seq is -1 while the row is written.
     """
 
     n_cells: int
@@ -74,7 +74,6 @@ class FrameLayout:
             ("x_cm", 1),
             ("markers_cm", 6),
             ("unix_s", 1),
-            ("seq_end", 1),
         )
         out, start = {}, 0
         for name, size in sizes:
@@ -84,7 +83,7 @@ class FrameLayout:
 
     @property
     def width(self) -> int:
-        return self.fields["seq_end"].stop
+        return self.fields["unix_s"].stop
 
     @cached_property
     def _places(self) -> tuple:
@@ -137,7 +136,12 @@ class FrameLayout:
 
 
 class FrameRing:
-    """Frames as rows in shared memory (``FrameLayout``); one writer, any number of readers."""
+    """Frames as rows in shared memory (``FrameLayout``); one writer, any number of readers.
+
+    Each row is a seqlock: the writer marks it -1 before it touches the rest and numbers it after, and a reader
+    keeps its copy only when the row still bears the number it copied. Sound where stores and loads keep their
+    order (x86; any single core, the Black's); a weakly ordered multi-core ARM would need barriers between them.
+    """
 
     def __init__(self, n_cells: int, n_modules: int, name: str | None = None, slots: int = RING_SLOTS) -> None:
         self.layout = FrameLayout(n_cells, n_modules)
@@ -154,7 +158,6 @@ class FrameRing:
         row = self.rows[k % self.slots]
         row[0] = -1.0  # invalid while it is written
         self.layout.pack(row, frame, modules)
-        row[-1] = k
         row[0] = k
         self.count[0] = k + 1
 
@@ -163,8 +166,11 @@ class FrameRing:
         end = int(self.count[0])
         frames = []
         for j in range(max(k, end - self.slots + 1), end):
-            row = self.rows[j % self.slots].copy()
-            if row[0] == j and row[-1] == j:  # else overwritten while we read
+            slot = j % self.slots
+            row = self.rows[slot].copy()
+            # Checked after the copy, on the ring itself: a writer that began meanwhile has marked it -1. (The copy's
+            # own first and last elements both read j in a row whose middle was half rewritten.)
+            if row[0] == j and self.rows[slot, 0] == j:
                 frames.append(self.layout.unpack(row, modules))
         return frames, end
 
