@@ -13,8 +13,10 @@ from __future__ import annotations
 import base64
 import html
 import queue
+import sys
 import threading
 import time
+import traceback
 from collections import deque
 from dataclasses import dataclass
 from urllib.parse import urlsplit
@@ -87,6 +89,7 @@ class ApiWorker:
         self.lock = threading.Lock()
         self.status: dict | None = None
         self.errors: deque[tuple[float, str]] = deque(maxlen=4)
+        self._logged: set[str] = set()
         self.lateness: deque[tuple[float, float, float, float]] = deque(maxlen=LATENESS_POINTS)
         self.mocap = MocapView()
         #: The server's newest mocap jobs, newest first, each with its summary once done (fetched once per job).
@@ -117,6 +120,16 @@ class ApiWorker:
         with self.lock:
             self.errors.append((time.time(), text))
 
+    def report_fault(self, where: str, error: Exception) -> None:
+        """A fault of the dashboard's own code: on the page, and its traceback in the log the first time."""
+        text = f"{where}: {type(error).__name__}: {error}"
+        self.report(text)
+        if text not in self._logged:  # the page redraws 4 times a second: one traceback, not a flood
+            if len(self._logged) > 100:
+                self._logged.clear()
+            self._logged.add(text)
+            print(f"cpgbot dashboard: {''.join(traceback.format_exception(error))}", file=sys.stderr, flush=True)
+
     def clear_errors(self) -> None:
         """The next action went through: the old refusals no longer hold."""
         with self.lock:
@@ -127,7 +140,7 @@ class ApiWorker:
             try:
                 self._serve(stopping)
             except Exception as error:  # noqa: BLE001  (the page must keep its polls whatever one answer holds)
-                self.report(f"dashboard worker: {type(error).__name__}: {error}")
+                self.report_fault("dashboard worker", error)
                 stopping.wait(1.0)
 
     def _serve(self, stopping: threading.Event) -> None:
@@ -631,7 +644,7 @@ class Dashboard:
                             rate, rate_count, rate_t = (received - rate_count) / (now - rate_t), received, now
                         self._update_texts(frame, rate)
                 except Exception as error:  # noqa: BLE001  (one odd frame or status must not freeze the page)
-                    self.worker.report(f"dashboard: {type(error).__name__}: {error}")
+                    self.worker.report_fault("dashboard", error)
                 if time.monotonic() - next_time > 1.0:
                     next_time = time.monotonic()  # fell behind (a suspended VM): skip, never burst
         finally:

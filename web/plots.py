@@ -8,6 +8,8 @@ relative to earlier data, which misplaces plots that were hidden in a tab.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 CELL_COLORS = {"E1": "#d9480f", "E2": "#1971c2", "I": "#2f9e44"}
@@ -272,8 +274,8 @@ def lateness_scales(data: tuple[np.ndarray, ...]) -> dict:
     twice the max, so that the max and the event marks (drawn at twice it) never lie on the plot's top edge."""
     # uPlot's own log range ends at the decade over the max: a 100 ms stall measured 99.98 ms was drawn on the
     # border, half clipped, where nobody could see it (seen: a third of 100 ms stalls end just under 1e5 µs).
-    low = 10.0 ** np.floor(np.log10(max(float(np.min(data[1])), LATENESS_FLOOR_US)))
-    high = 10.0 ** np.ceil(np.log10(2.0 * max(float(np.max(data[3])), LATENESS_FLOOR_US)))
+    low = 10.0 ** math.floor(math.log10(max(float(np.min(data[1])), LATENESS_FLOOR_US)))
+    high = 10.0 ** math.ceil(math.log10(2.0 * max(float(np.max(data[3])), LATENESS_FLOOR_US)))
     return x_scale(LATENESS_WINDOW_S) | {"y": {"distr": 3, "log": 10, "range": (low, high)}}
 
 

@@ -31,6 +31,23 @@ def chromium():
         browser.close()
 
 
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    """A failed browser test's report holds what each of its pages showed then (the server's log is added by
+    tests/conftest.py): a wait that timed out says only what it waited for."""
+    outcome = yield
+    report = outcome.get_result()
+    if report.when != "call" or not report.failed or "chromium" not in getattr(item, "funcargs", {}):
+        return
+    pages = [page for context in item.funcargs["chromium"].contexts for page in context.pages]
+    for k, page in enumerate(pages):
+        try:
+            text = page.evaluate("() => document.body.innerText")
+        except Exception as error:  # noqa: BLE001  (a page that cannot say is itself worth reporting)
+            text = f"(its text could not be read: {type(error).__name__}: {error})"
+        report.sections.append((f"what page {k} ({page.url}) showed at the failure", text[-4000:]))
+
+
 @pytest.fixture(autouse=True)
 def close_pages(request):
     """Close every page a test opened, also when it fails: a page left open keeps rendering (software WebGL) and

@@ -177,6 +177,21 @@ def test_api_errors_name_the_call_and_the_servers_reason():
         unreachable.request("GET", "/api/status")
 
 
+def test_a_fault_of_the_dashboards_own_code_reaches_the_page_and_once_the_log_with_its_traceback(capsys):
+    # It reached only the page: a CI run whose page never showed a finished analysis left nothing to read.
+    from web.dashboard import ApiWorker
+
+    worker = ApiWorker(ApiClient("http://127.0.0.1:9"))
+    for _ in range(3):  # the page redraws four times a second
+        try:
+            {"status": "done"}["summary"]["speed_cm_per_min"]
+        except KeyError as error:
+            worker.report_fault("dashboard", error)
+    log = capsys.readouterr().err
+    assert log.count("Traceback") == 1 and "KeyError: 'summary'" in log and "test_plots_and_client.py" in log
+    assert [text for _, text in worker.errors] == ["dashboard: KeyError: 'summary'"] * 3
+
+
 def test_stream_and_upload_address_the_api():
     assert websocket_url("http://robot.local:8000") == "ws://robot.local:8000/ws/state?rate_hz=100"  # no token
     page = upload_html("http://127.0.0.1:8000", "s3cret-token")
