@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import json
+import os
 import zipfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -21,6 +22,7 @@ from server.recording_frames import (
     read_frames,
     segment_t_range_ms,
 )
+from server.recording_index import Segments, recording_segments
 
 router = APIRouter(prefix="/api/recordings", tags=["recordings"])
 
@@ -50,47 +52,47 @@ def _meta(folder: Path) -> tuple[dict, str | None]:
     return (meta, None) if isinstance(meta, dict) else ({}, "meta.json does not hold an object")
 
 
-def _duration_s(segments: list[Path]) -> float | None:
+def _duration_s(segments: Segments) -> float | None:
     """Model time (s) from the first step of the first segment to the last of the last, from their footers
     (the column statistics of ``t_ms``: no rows are read; cached, as the replay's are); None when they cannot be
     read."""
-    if not segments:
+    if segments.count == 0:
         return None
     try:
-        return (segment_t_range_ms(segments[-1])[1] - segment_t_range_ms(segments[0])[0]) / 1000.0
+        return (segment_t_range_ms(segments.last)[1] - segment_t_range_ms(segments.first)[0]) / 1000.0
     except (ImportError, OSError, ValueError, AttributeError, TypeError):
         return None  # no pyarrow, a damaged segment, or one without statistics
 
 
-def _size_bytes(folder: Path) -> int:
-    """Bytes of the recording's files. The recorder writes a segment under a temporary name and renames it: a
-    file gone between the listing and its stat is left out (it is counted under its new name, or next time)."""
+def _top_bytes(folder: Path) -> int:
+    """Bytes of the files beside the segments (meta.json, events.jsonl)."""
     total = 0
-    for path in folder.rglob("*"):
-        try:
-            if path.is_file():
-                total += path.stat().st_size
-        except FileNotFoundError:
-            continue
+    with os.scandir(folder) as entries:
+        for entry in entries:
+            try:
+                if entry.is_file():
+                    total += entry.stat().st_size
+            except FileNotFoundError:
+                continue
     return total
 
 
 @router.get("", dependencies=[ReadAuthorized])
 def recordings(settings: SettingsDep) -> list[dict]:
-    """Every recording: name, start time, segment count, model time covered (s), size (bytes), and ``damaged``
-    (why, or null)."""
+    """Every recording: name, start time, segment count, model time covered (s), size (bytes: its finished
+    segments, meta.json and events.jsonl), and ``damaged`` (why, or null)."""
     out = []
     for folder in _folders(settings.record_dir):
         meta, damaged = _meta(folder)
-        segments = segment_files(folder)
+        segments = recording_segments(folder)
         out.append(
             {
                 "name": folder.name,
                 "started_unix": meta.get("started_unix"),
                 "dt_ms": meta.get("dt_ms"),
-                "segments": len(segments),
+                "segments": segments.count,
                 "duration_s": _duration_s(segments),
-                "bytes": _size_bytes(folder),
+                "bytes": segments.bytes + _top_bytes(folder),
                 "damaged": damaged,
                 "url": f"/api/recordings/{folder.name}",
             }
