@@ -1,9 +1,10 @@
-"""The kernels' sources keep to what every supported numba compiles (pyproject: numba>=0.60)."""
+"""The kernels' sources (the model's, and the tests' own) keep to what every supported numba compiles
+(pyproject: numba>=0.60)."""
 
 import ast
 from pathlib import Path
 
-SNN = Path(__file__).resolve().parents[2] / "snn"
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _is_njit(decorator: ast.expr) -> bool:
@@ -15,7 +16,9 @@ def test_no_kernel_indexes_with_an_int_enum_member():
     # numba 0.61 (the armhf route's, docs/hardware.md) refuses `array[Param.VP]`
     # ("Unsupported array index type IntEnum"); the kernels use the plain ints of
     # snn.cells.PARAM and snn.kernels.WORK. Found on armhf, where it stopped the loop from compiling.
-    trees = {path.name: ast.parse(path.read_text()) for path in sorted(SNN.glob("*.py"))}
+    # The tests' own kernels too: one in test_viability indexed with Param, and the suite failed on numba 0.60.
+    sources = sorted([*(ROOT / "snn").rglob("*.py"), *(ROOT / "tests").rglob("*.py")])
+    trees = {str(path.relative_to(ROOT)): ast.parse(path.read_text()) for path in sources}
     enums = {
         node.name
         for tree in trees.values()

@@ -7,7 +7,7 @@ import pytest
 from numba import njit
 
 from snn.analysis.variation import draw
-from snn.cells import Param
+from snn.cells import PARAM, Param
 from snn.circuits import latch
 from snn.kernels import N_WORK, advance, prepare_work
 from snn.midpoint import spike_reset
@@ -203,7 +203,7 @@ def test_a_chunk_of_samples_is_the_same_drawn_alone_or_with_the_rest():
 @njit(cache=True)
 def _spike(v, u, y, params, cell):
     v[cell], u[cell], _, y[cell] = spike_reset(
-        (v[cell], u[cell], 0.0, y[cell]), (params[cell, Param.C], params[cell, Param.D], 0.0), 1.0
+        (v[cell], u[cell], 0.0, y[cell]), (params[cell, PARAM.C], params[cell, PARAM.D], 0.0), 1.0
     )
 
 
@@ -212,7 +212,7 @@ def classify_one(params, colptr, rows, gdata, g_rst, dt, tr):
     """The classifier for one module, the plain way: ``kernels.advance`` step by step, every spike to the tracker."""
     gdata = gdata.copy()
     n = params.shape[0]
-    v = params[:, Param.VR].copy()
+    v = params[:, PARAM.VR].copy()
     u, x, y, i_ext, frac = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
     work = np.zeros((N_WORK, n))
     spiked = np.zeros(n, dtype=np.bool_)
