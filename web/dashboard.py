@@ -46,6 +46,7 @@ RECORDINGS_POLL_S = 10.0  # a list that changes by a few segments a second at mo
 ERROR_SHOWN_S = 20.0
 FRESH_FRAME_S = 0.5
 LATENESS_POINTS = 240
+LATENESS_KEYS = ("lateness_p50_us", "lateness_p99_us", "lateness_max_us")  # in the status's loop
 CAMERA_POINTS = 240  # two minutes of the camera's speed at the status poll's rate
 CAMERA_JPEG_S = 0.5  # how often the page's camera image is renewed
 EVENTS_SHOWN = 20  # the newest events in the Events tab
@@ -217,14 +218,12 @@ class ApiWorker:
                 self.camera_speed.append((wall, np.nan if speed is None else speed))
                 if jpeg:
                     self.camera_jpeg = jpeg
-            self.lateness.append(
-                (
-                    wall,
-                    loop.get("lateness_p50_us", 0.0),
-                    loop.get("lateness_p99_us", 0.0),
-                    loop.get("lateness_max_us", 0.0),
-                )
-            )
+            lateness = tuple(loop.get(key) for key in LATENESS_KEYS)
+            # None until the loop's first wake-up (a robot that starts stopped): nothing measured, nothing plotted.
+            # A None row held the plot's data as objects for its two minutes, and drawing it failed the whole
+            # redraw of the page's texts (the mocap result, events, recordings) as long.
+            if None not in lateness:
+                self.lateness.append((wall, *lateness))
 
     def show_job(self, job_id: str | None) -> None:
         """Show this job in full from the next poll on (None: the newest)."""
@@ -320,6 +319,19 @@ def _downloads_html(files: dict[str, bytes], job_id: str) -> str:
 def _image_html(data: bytes, alt: str, mime: str = "image/png") -> str:
     encoded = base64.b64encode(data).decode()
     return f'<img alt="{alt}" src="data:{mime};base64,{encoded}" style="width: 100%; display: block">'
+
+
+def loop_line(loop: dict) -> str:
+    """The loop's period, lateness (µs), overruns and scheduling, from the status's ``loop``."""
+    io = "" if loop.get("io_every", 1) == 1 else f", robot read every {loop['period_ms']:g} ms"
+    if loop.get("lateness_p50_us") is None:
+        lateness = "lateness: none measured yet (the loop has not run since the server started)"
+    else:
+        lateness = (
+            f"lateness p50 {loop['lateness_p50_us']:.1f} µs, p99 {loop['lateness_p99_us']:.1f} µs, "
+            f"max {loop['lateness_max_us']:.0f} µs"
+        )
+    return f"dt {loop['dt_ms']} ms{io} · {lateness} · overruns {loop['overruns']} · {loop.get('scheduling', '')}"
 
 
 def clients_line(pages: int, clients: dict | None, delays_ms: np.ndarray | None) -> str:
@@ -791,13 +803,7 @@ class Dashboard:
             self.gui_k_p.value = float(status["k_p_pA"])
             self.gui_pwm.value = float(status["pwm_limit"])
         if status is not None:
-            loop = status["loop"]
-            io = "" if loop.get("io_every", 1) == 1 else f", robot read every {loop['period_ms']:g} ms"
-            self.gui_loop.content = (
-                f"dt {loop['dt_ms']} ms{io} · lateness p50 {loop['lateness_p50_us']:.1f} µs, "
-                f"p99 {loop['lateness_p99_us']:.1f} µs, max {loop['lateness_max_us']:.0f} µs · "
-                f"overruns {loop['overruns']} · {loop.get('scheduling', '')}"
-            )
+            self.gui_loop.content = loop_line(status["loop"])
         if events:
             text = "\n\n".join(event_line(event) for event in reversed(events))
             if text != self.gui_events.content:

@@ -190,6 +190,26 @@ def test_a_fault_is_loud_in_the_page_and_the_tab_title(chromium, served):
     page.close()
 
 
+def test_a_robot_that_starts_stopped_has_its_whole_page_and_lists_its_start_at_once(chromium, tmp_path):
+    # The robot starts stopped (the board's unit does so): before the loop's first wake-up the status has no
+    # lateness, and the page's redraw failed on it, leaving out all it draws after the loop line (the events, the
+    # recordings, a mocap result). After Start the plot's row of none failed it for two minutes more.
+    server = Server(tmp_path, dashboard_port=free_port(), args=())
+    try:
+        page = open_dashboard(chromium, server.dashboard_url)
+        page.get_by_role("tab", name="Robot").click()
+        page.get_by_text("none measured yet").wait_for(timeout=15_000)
+        page.get_by_text(re.compile(r"Connected: 1 page")).wait_for(timeout=15_000)  # drawn after the loop line
+        page.get_by_role("button", name="Start").click()
+        server_state_after_a_click(server, "running")
+        page.get_by_text(re.compile(r"lateness p50 [\d.]+ µs")).wait_for(timeout=15_000)
+        page.get_by_role("tab", name="Events").click()
+        page.get_by_text(re.compile(r"t = [\d.]+ s · start$")).wait_for(timeout=15_000)
+        assert "dashboard: " not in page.evaluate("() => document.body.innerText")  # no fault of its own
+    finally:
+        server.stop()
+
+
 def test_uploading_a_520_mb_video_shows_its_true_speed(chromium, served, walk_video):
     video, truth = walk_video
     big = video.with_name("walk-520mb.mp4")  # the rendered video, then zeros the decoder never reads

@@ -192,6 +192,33 @@ def test_a_fault_of_the_dashboards_own_code_reaches_the_page_and_once_the_log_wi
     assert [text for _, text in worker.errors] == ["dashboard: KeyError: 'summary'"] * 3
 
 
+def test_before_the_loop_first_runs_its_lateness_is_said_to_be_unmeasured_and_is_not_plotted():
+    # A robot that starts stopped has no lateness (None): the page's redraw failed on it and showed none of what
+    # followed (events, recordings, the mocap result), and after Start the plot's None row failed it 2 min more.
+    from web.dashboard import ApiWorker, loop_line
+
+    loop = {"dt_ms": 0.5, "period_ms": 0.5, "overruns": 0, "scheduling": "SCHED_FIFO 50"}
+    unmeasured = {**loop, "lateness_p50_us": None, "lateness_p99_us": None, "lateness_max_us": None}
+    measured = {**loop, "lateness_p50_us": 3.2, "lateness_p99_us": 21.0, "lateness_max_us": 480.0}
+    assert "none measured yet" in loop_line(unmeasured) and "SCHED_FIFO 50" in loop_line(unmeasured)
+    assert "p50 3.2 µs, p99 21.0 µs, max 480 µs" in loop_line(measured)
+    answers = iter([unmeasured, measured])
+
+    def handler(request):
+        if request.url.path == "/api/status":
+            return httpx.Response(200, json={"sim_time_ms": 0.0, "loop": next(answers)})
+        return httpx.Response(200, json={"events": []})
+
+    worker = ApiWorker(ApiClient("http://127.0.0.1:9"))
+    worker.api._http = httpx.Client(base_url=worker.api.base_url, transport=httpx.MockTransport(handler))
+    worker._poll_status(0.0)
+    assert len(worker.lateness) == 0 and worker.status["loop"] == unmeasured
+    worker._poll_status(0.5)
+    rows = np.array(worker.lateness)
+    assert rows.dtype == np.float64 and rows[:, 1:].tolist() == [[3.2, 21.0, 480.0]]
+    assert plots.lateness_scales(plots.lateness_data(rows))["y"]["range"] == (1.0, 1000.0)
+
+
 def test_stream_and_upload_address_the_api():
     assert websocket_url("http://robot.local:8000") == "ws://robot.local:8000/ws/state?rate_hz=100"  # no token
     page = upload_html("http://127.0.0.1:8000", "s3cret-token")
