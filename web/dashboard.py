@@ -819,7 +819,7 @@ class Dashboard:
             if scales != self.lateness_plot.scales:  # a new decade, now and then: every poll would redraw it
                 self.lateness_plot.scales = scales
             self.lateness_plot.data = plots.with_events(
-                data, lateness[-1, 0], all_events, 2.0 * float(np.max(data[3])), clock="unix_s"
+                data, lateness[-1, 0], all_events, plots.LATENESS_MARKS_AT * float(np.max(data[3])), clock="unix_s"
             )
         self._show_mocap_history(history, mocap.job_id)
         if mocap.version != self._mocap_version:

@@ -250,6 +250,8 @@ def extension_data(rows: dict) -> tuple[np.ndarray, ...]:
 
 #: The lateness plot's floor (µs): a log scale needs positive values, and below this a wake-up is on time.
 LATENESS_FLOOR_US = 1.0
+#: The lateness plot's event marks lie at this multiple of the window's max, above every line.
+LATENESS_MARKS_AT = 2.0
 
 
 def lateness_options() -> dict:
@@ -271,11 +273,12 @@ def lateness_options() -> dict:
 
 def lateness_scales(data: tuple[np.ndarray, ...]) -> dict:
     """The y range (µs) for ``lateness_data``'s series: from the decade under the lowest p50 to the decade over
-    twice the max, so that the max and the event marks (drawn at twice it) never lie on the plot's top edge."""
+    the event marks (``LATENESS_MARKS_AT`` times the max), so that neither the max nor a mark lies on the plot's
+    top edge."""
     # uPlot's own log range ends at the decade over the max: a 100 ms stall measured 99.98 ms was drawn on the
     # border, half clipped, where nobody could see it (seen: a third of 100 ms stalls end just under 1e5 µs).
     low = 10.0 ** math.floor(math.log10(max(float(np.min(data[1])), LATENESS_FLOOR_US)))
-    high = 10.0 ** math.ceil(math.log10(2.0 * max(float(np.max(data[3])), LATENESS_FLOOR_US)))
+    high = 10.0 ** math.ceil(math.log10(LATENESS_MARKS_AT * max(float(np.max(data[3])), LATENESS_FLOOR_US)))
     return x_scale(LATENESS_WINDOW_S) | {"y": {"distr": 3, "log": 10, "range": (low, high)}}
 
 
