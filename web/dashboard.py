@@ -11,6 +11,7 @@ open on the dashboard sees the same page.
 from __future__ import annotations
 
 import base64
+import contextlib
 import html
 import queue
 import sys
@@ -18,6 +19,7 @@ import threading
 import time
 import traceback
 from collections import deque
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from urllib.parse import urlsplit
 
@@ -319,6 +321,16 @@ def _downloads_html(files: dict[str, bytes], job_id: str) -> str:
 def _image_html(data: bytes, alt: str, mime: str = "image/png") -> str:
     encoded = base64.b64encode(data).decode()
     return f'<img alt="{alt}" src="data:{mime};base64,{encoded}" style="width: 100%; display: block">'
+
+
+@contextlib.contextmanager
+def reported(report: Callable[[str, Exception], None], part: str) -> Iterator[None]:
+    """Run one part of the page's redraw: a fault in it is reported as the dashboard's, naming the part, and the
+    redraw goes on with the next part."""
+    try:
+        yield
+    except Exception as error:  # noqa: BLE001  (the rest of the page must still be drawn)
+        report(f"dashboard ({part})", error)
 
 
 def loop_line(loop: dict) -> str:
@@ -784,49 +796,58 @@ class Dashboard:
             recordings = worker.recordings
             camera, jpeg = worker.camera, worker.camera_jpeg
             speeds = np.array(worker.camera_speed) if len(worker.camera_speed) > 1 else None
-        if connected and (fresh or status is not None):
-            # Frames stop while the loop is stopped: then the polled status speaks for the robot.
-            source = frame if fresh else status
-            run_state = status["state"] if status is not None else frame["state"]
-            fault = (status or {}).get("fault")
-            self.gui_state.content = (
-                f"**Direction:** {source['direction']} · **State:** {run_state} · "
-                f"**Active module:** {source['active_module'] or '-'}"
-            )
-            self._show_fault(fault)
-            self._set_title(f"⚠ cpgbot · FAULTED ({fault['kind']})" if fault else f"cpgbot · {run_state}")
-        elif not connected:
-            self.gui_state.content = "**Direction:** unknown (no connection) · **State:** unknown"
-            self._set_title("cpgbot · server unreachable")
+        # Each part on its own: a fault in one (a status it did not expect) once left out all that followed it.
+        report = self.worker.report_fault
+        with reported(report, "the state line"):
+            if connected and (fresh or status is not None):
+                # Frames stop while the loop is stopped: then the polled status speaks for the robot.
+                source = frame if fresh else status
+                run_state = status["state"] if status is not None else frame["state"]
+                fault = (status or {}).get("fault")
+                self.gui_state.content = (
+                    f"**Direction:** {source['direction']} · **State:** {run_state} · "
+                    f"**Active module:** {source['active_module'] or '-'}"
+                )
+                self._show_fault(fault)
+                self._set_title(f"⚠ cpgbot · FAULTED ({fault['kind']})" if fault else f"cpgbot · {run_state}")
+            elif not connected:
+                self.gui_state.content = "**Direction:** unknown (no connection) · **State:** unknown"
+                self._set_title("cpgbot · server unreachable")
         self.gui_errors.content = "\n\n".join(f"⚠ {html.escape(e)}" for e in errors)
-        if status is not None and time.monotonic() - self._slider_touched > 3.0:
-            self.gui_k_p.value = float(status["k_p_pA"])
-            self.gui_pwm.value = float(status["pwm_limit"])
-        if status is not None:
-            self.gui_loop.content = loop_line(status["loop"])
-        if events:
-            text = "\n\n".join(event_line(event) for event in reversed(events))
-            if text != self.gui_events.content:
-                self.gui_events.content = text
-        self._show_recordings(recordings, ((status or {}).get("recorder") or {}).get("free_bytes"))
-        self._show_replay(recordings, replay)
-        if status is not None:
-            self.gui_clients.content = clients_line(len(self.viser.get_clients()), status.get("clients"), delays)
+        with reported(report, "the controls and the loop line"):
+            if status is not None and time.monotonic() - self._slider_touched > 3.0:
+                self.gui_k_p.value = float(status["k_p_pA"])
+                self.gui_pwm.value = float(status["pwm_limit"])
+            if status is not None:
+                self.gui_loop.content = loop_line(status["loop"])
+        with reported(report, "the events"):
+            if events:
+                text = "\n\n".join(event_line(event) for event in reversed(events))
+                if text != self.gui_events.content:
+                    self.gui_events.content = text
+        with reported(report, "the recordings"):
+            self._show_recordings(recordings, ((status or {}).get("recorder") or {}).get("free_bytes"))
+            self._show_replay(recordings, replay)
+        with reported(report, "the connections"):
+            if status is not None:
+                self.gui_clients.content = clients_line(len(self.viser.get_clients()), status.get("clients"), delays)
         frozen = self.gui_freeze.value
-        if lateness is not None and not frozen:
-            data = plots.lateness_data(lateness)
-            scales = plots.lateness_scales(data)
-            if scales != self.lateness_plot.scales:  # a new decade, now and then: every poll would redraw it
-                self.lateness_plot.scales = scales
-            self.lateness_plot.data = plots.with_events(
-                data, lateness[-1, 0], all_events, plots.LATENESS_MARKS_AT * float(np.max(data[3])), clock="unix_s"
-            )
-        self._show_mocap_history(history, mocap.job_id)
-        if mocap.version != self._mocap_version:
-            self._mocap_version = mocap.version
-            self._show_mocap(mocap)
-        if camera is not None:
-            self._show_camera(camera, jpeg, None if frozen else speeds, all_events)
+        with reported(report, "the lateness plot"):
+            if lateness is not None and not frozen:
+                data = plots.lateness_data(lateness)
+                scales = plots.lateness_scales(data)
+                if scales != self.lateness_plot.scales:  # a new decade, now and then: every poll would redraw it
+                    self.lateness_plot.scales = scales
+                marks = plots.LATENESS_MARKS_AT * float(np.max(data[3]))
+                self.lateness_plot.data = plots.with_events(data, lateness[-1, 0], all_events, marks, clock="unix_s")
+        with reported(report, "the motion capture"):
+            self._show_mocap_history(history, mocap.job_id)
+            if mocap.version != self._mocap_version:
+                self._mocap_version = mocap.version
+                self._show_mocap(mocap)
+        with reported(report, "the camera"):
+            if camera is not None:
+                self._show_camera(camera, jpeg, None if frozen else speeds, all_events)
 
     def _show_recordings(self, recordings: list[dict] | None, free_bytes: int | None) -> None:
         """The Recordings tab, re-sent only when the list, the free space (MB) or the download pass changed."""

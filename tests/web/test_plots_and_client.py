@@ -192,6 +192,21 @@ def test_a_fault_of_the_dashboards_own_code_reaches_the_page_and_once_the_log_wi
     assert [text for _, text in worker.errors] == ["dashboard: KeyError: 'summary'"] * 3
 
 
+def test_a_fault_in_one_part_of_the_redraw_is_named_and_the_parts_after_it_are_still_drawn():
+    # The redraw was one block: the lateness plot failing on a status it did not expect left out the mocap
+    # result and the camera after it.
+    from web.dashboard import reported
+
+    faults, drawn = [], []
+    for part in ("the events", "the lateness plot", "the motion capture"):
+        with reported(lambda where, error: faults.append((where, type(error).__name__)), part):
+            if part == "the lateness plot":
+                np.maximum(np.array([None, 3.0]), 1.0)
+            drawn.append(part)
+    assert drawn == ["the events", "the motion capture"]
+    assert faults == [("dashboard (the lateness plot)", "TypeError")]
+
+
 def test_before_the_loop_first_runs_its_lateness_is_said_to_be_unmeasured_and_is_not_plotted():
     # A robot that starts stopped has no lateness (None): the page's redraw failed on it and showed none of what
     # followed (events, recordings, the mocap result), and after Start the plot's None row failed it 2 min more.
