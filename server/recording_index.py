@@ -19,10 +19,11 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from server.loop.recorder import SEGMENT_PATTERN
+
 #: A listing is trusted only once its folder has been still this long (ns): a segment renamed within the
 #: clock tick of the listing would leave the mtime as it was (the "racy" case of git's index).
 SETTLED_NS = 2_000_000_000
-SEGMENT_PATTERN = "[0-9]*.parquet"  # a segment being written has a hidden temporary name
 
 
 @dataclass(frozen=True)

@@ -838,7 +838,7 @@ class Dashboard:
                 scales = plots.lateness_scales(data)
                 if scales != self.lateness_plot.scales:  # a new decade, now and then: every poll would redraw it
                     self.lateness_plot.scales = scales
-                marks = plots.LATENESS_MARKS_AT * float(np.max(data[3]))
+                marks = plots.lateness_marks_us(data)
                 self.lateness_plot.data = plots.with_events(data, lateness[-1, 0], all_events, marks, clock="unix_s")
         with reported(report, "the motion capture"):
             self._show_mocap_history(history, mocap.job_id)

@@ -271,14 +271,18 @@ def lateness_options() -> dict:
     }
 
 
+def lateness_marks_us(data: tuple[np.ndarray, ...]) -> float:
+    """Where (µs) the events are marked on the lateness plot: ``LATENESS_MARKS_AT`` times the window's max."""
+    return LATENESS_MARKS_AT * float(np.max(data[3]))
+
+
 def lateness_scales(data: tuple[np.ndarray, ...]) -> dict:
-    """The y range (µs) for ``lateness_data``'s series: from the decade under the lowest p50 to the decade over
-    the event marks (``LATENESS_MARKS_AT`` times the max), so that neither the max nor a mark lies on the plot's
-    top edge."""
+    """The y range (µs) for ``lateness_data``'s series (floored, so positive): from the decade under the lowest
+    p50 to the decade over the event marks, so that neither the max nor a mark lies on the plot's top edge."""
     # uPlot's own log range ends at the decade over the max: a 100 ms stall measured 99.98 ms was drawn on the
     # border, half clipped, where nobody could see it (seen: a third of 100 ms stalls end just under 1e5 µs).
-    low = 10.0 ** math.floor(math.log10(max(float(np.min(data[1])), LATENESS_FLOOR_US)))
-    high = 10.0 ** math.ceil(math.log10(LATENESS_MARKS_AT * max(float(np.max(data[3])), LATENESS_FLOOR_US)))
+    low = 10.0 ** math.floor(math.log10(float(np.min(data[1]))))
+    high = 10.0 ** math.ceil(math.log10(lateness_marks_us(data)))
     return x_scale(LATENESS_WINDOW_S) | {"y": {"distr": 3, "log": 10, "range": (low, high)}}
 
 

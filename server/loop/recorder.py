@@ -200,9 +200,13 @@ def read_recording(folder: Path) -> tuple[pd.DataFrame, list[dict], dict]:
     return rows, read_events(folder), meta
 
 
+#: A finished segment's name (a segment being written has a hidden temporary name).
+SEGMENT_PATTERN = "[0-9]*.parquet"
+
+
 def segment_files(folder: Path) -> list[Path]:
-    """A recording's finished segments, in order (a segment being written has a hidden temporary name)."""
-    return sorted((Path(folder) / "segments").glob("[0-9]*.parquet"))
+    """A recording's finished segments, in order."""
+    return sorted((Path(folder) / "segments").glob(SEGMENT_PATTERN))
 
 
 def read_events(folder: Path) -> list[dict]:

@@ -94,9 +94,8 @@ class Runtime:
         self.events: deque[dict] = deque(maxlen=EVENTS_KEPT)
         self._event_ids = itertools.count(1)
         self._simulated = isinstance(self.robot, SimulatedRobot)
-        #: Control periods per frame, and the time between frames (ms) that makes.
+        #: Control periods per frame.
         self._frame_every = max(1, round(check_frame_ms(frame_ms) / self.period_ms))
-        self.frame_ms = self._frame_every * self.period_ms
         self._commands: deque[tuple[Command, object]] = deque()
         self._lock = threading.RLock()  # guards the motors: stop vs apply
         self._thread: threading.Thread | None = None
@@ -113,6 +112,11 @@ class Runtime:
     def network(self):
         """The network the loop runs."""
         return self.cpg.network
+
+    @property
+    def frame_ms(self) -> float:
+        """Time between frames (ms): the asked-for time, in whole control periods."""
+        return self._frame_every * self.period_ms
 
     # --- commands (any thread) -------------------------------------------------
 
